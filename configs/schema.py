@@ -1,0 +1,293 @@
+"""The one typed config tree. Every field carries its help text; ``__post_init__`` checks ranges.
+
+Sections by layer: :class:`RobotParams` and :class:`SkillsConfig` (body), :class:`PitchConfig`,
+:class:`TimingConfig`, :class:`LaunchConfig`, :class:`EnvConfig` (game), :class:`LearnerConfig` (learning),
+:class:`LeagueConfig`, :class:`WorkersConfig`, :class:`LoggingConfig` and :class:`RunConfig` (league),
+:class:`DicMapConfig` (analysis). YAML files in this folder fill a :class:`RunConfig`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from configs.loader import ConfigError, check
+
+
+def _f(default, help: str):  # noqa: A002 - "help" reads best in field declarations
+    return field(default=default, metadata={"help": help})
+
+
+def _fl(factory, help: str):  # noqa: A002
+    return field(default_factory=factory, metadata={"help": help})
+
+
+# ----------------------------------------------------------------------------------------------- body
+@dataclass(frozen=True)
+class RobotParams:
+    """Physical parameters θ of both robots (scale factors on the facts in swbc.robots)."""
+
+    source: Literal["builtin", "menagerie"] = _f(
+        "builtin", "builtin: primitive models built in code; menagerie: MuJoCo Menagerie models (needs the cache)")
+    torque_scale: float = _f(1.0, "scale on every actuator torque limit")
+    mass_scale: float = _f(1.0, "scale on every body mass and inertia")
+    foot_friction_scale: float = _f(1.0, "scale on the sliding friction of the feet")
+
+    def __post_init__(self) -> None:
+        for name in ("torque_scale", "mass_scale", "foot_friction_scale"):
+            v = getattr(self, name)
+            check(0.1 <= v <= 10.0, name, f"must be in [0.1, 10], got {v}")
+
+
+@dataclass(frozen=True)
+class SkillsConfig:
+    """Which S-WBC drives each robot."""
+
+    shooter: Literal["hold", "reference", "policy"] = _f(
+        "reference", "G1 skill: hold (PD stand), reference (model-based ShootingSWBC) or policy (PolicySWBC)")
+    keeper: Literal["hold", "reference", "policy"] = _f(
+        "reference", "Go2 skill: hold (PD stand), reference (model-based SavingSWBC) or policy (PolicySWBC)")
+    shooter_policy: str = _f("", "manifest path of a frozen shooter network (skills.shooter: policy)")
+    keeper_policy: str = _f("", "manifest path of a frozen keeper network (skills.keeper: policy)")
+    max_assist_fraction: float = _f(0.3, "bound on any balance-assist wrench, as a fraction of body weight")
+    start_jitter: float = _f(0.02, "std of the start-pose jitter (m and rad) applied at reset")
+
+    def __post_init__(self) -> None:
+        check(0.0 <= self.max_assist_fraction <= 0.3, "max_assist_fraction", "must be in [0, 0.3]")
+        check(0.0 <= self.start_jitter <= 0.2, "start_jitter", "must be in [0, 0.2]")
+        if self.shooter == "policy":
+            check(bool(self.shooter_policy), "shooter_policy", "required when shooter is 'policy'")
+        if self.keeper == "policy":
+            check(bool(self.keeper_policy), "keeper_policy", "required when keeper is 'policy'")
+
+
+# ----------------------------------------------------------------------------------------------- game
+@dataclass(frozen=True)
+class PitchConfig:
+    """Penalty geometry. x points from the ball to the goal, y is lateral, z up; the ball starts at x = 0."""
+
+    goal_distance: float = _f(7.5, "distance from the ball spot to the goal plane (m)")
+    goal_width: float = _f(2.6, "goal mouth width between the inner post faces (m)")
+    goal_height: float = _f(1.0, "goal mouth height under the crossbar (m)")
+    post_radius: float = _f(0.05, "radius of posts and crossbar (m)")
+    num_regions: int = _f(2, "K: number of terminal aim regions")
+    region_centers: tuple[float, ...] = _f((-0.85, 0.85), "lateral centres of the K aim regions (m), ascending")
+    region_half_width: float = _f(0.35, "half-width of each aim region (m)")
+    ball_radius: float = _f(0.11, "ball radius (m)")
+    ball_mass: float = _f(0.43, "ball mass (kg)")
+    ball_rolling_friction: float = _f(0.02, "ball rolling friction coefficient (MuJoCo condim 6)")
+    ball_sliding_friction: float = _f(0.5, "ball sliding friction coefficient")
+    keeper_x_offset: float = _f(0.35, "keeper start distance in front of the goal plane (m)")
+
+    def __post_init__(self) -> None:
+        check(self.num_regions >= 2, "num_regions", f"K must be >= 2, got {self.num_regions}")
+        check(len(self.region_centers) == self.num_regions, "region_centers",
+              f"needs K = {self.num_regions} entries, got {len(self.region_centers)}")
+        check(list(self.region_centers) == sorted(self.region_centers), "region_centers", "must be ascending")
+        for name in ("goal_distance", "goal_width", "goal_height", "post_radius", "region_half_width",
+                     "ball_radius", "ball_mass"):
+            check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
+        check(self.goal_distance >= 2.0, "goal_distance", "must be >= 2 m")
+        half = self.goal_width / 2
+        for c in self.region_centers:
+            check(abs(c) + self.region_half_width <= half + 1e-9, "region_centers",
+                  f"region at {c} ± {self.region_half_width} lies outside the goal mouth (±{half})")
+        for a, b in zip(self.region_centers, self.region_centers[1:], strict=False):
+            check(b - a >= 2 * self.region_half_width - 1e-9, "region_centers", "regions overlap")
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """Rates and horizons. The physics timestep must divide the control period, which must divide the decision period."""
+
+    physics_dt: float = _f(0.002, "physics timestep (s); 500 Hz by default")
+    control_hz: float = _f(50.0, "S-WBC rate (Hz)")
+    decision_hz: float = _f(10.0, "strategic decision rate (Hz)")
+    max_episode_s: float = _f(4.0, "episode time limit (s) before it ends as a miss/timeout")
+    initiator_delay_s: float = _f(0.1, "ℓ: initiator observation/actuation delay (s)")
+    history_len: int = _f(8, "number of past decision-rate observations in each observation history")
+
+    def __post_init__(self) -> None:
+        check(0 < self.physics_dt <= 0.01, "physics_dt", f"must be in (0, 0.01], got {self.physics_dt}")
+        check(self.control_hz > 0, "control_hz", "must be > 0")
+        check(self.decision_hz > 0, "decision_hz", "must be > 0")
+        check(self.control_hz >= self.decision_hz, "control_hz", "must be >= decision_hz")
+        sub = (1.0 / self.control_hz) / self.physics_dt
+        check(abs(sub - round(sub)) < 1e-6 and round(sub) >= 1, "physics_dt",
+              f"timestep {self.physics_dt} does not divide the control period {1.0 / self.control_hz:g} s")
+        dec = self.control_hz / self.decision_hz
+        check(abs(dec - round(dec)) < 1e-6, "decision_hz",
+              f"decision period {1.0 / self.decision_hz:g} s is not a whole number of control periods")
+        check(self.max_episode_s > 0, "max_episode_s", "must be > 0")
+        check(0 <= self.initiator_delay_s < 1.0, "initiator_delay_s", "must be in [0, 1)")
+        check(1 <= self.history_len <= 256, "history_len", "must be in [1, 256]")
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return round((1.0 / self.control_hz) / self.physics_dt)
+
+    @property
+    def controls_per_decision(self) -> int:
+        """Control steps per strategic decision."""
+        return round(self.control_hz / self.decision_hz)
+
+    @property
+    def max_decisions(self) -> int:
+        return math.ceil(self.max_episode_s * self.decision_hz)
+
+
+@dataclass(frozen=True)
+class LaunchConfig:
+    """How the kick's launch speed is set (the paper's β)."""
+
+    mode: Literal["scaled", "contact"] = _f(
+        "scaled", "scaled: at the end of the first foot-ball contact the speed becomes beta*nominal_speed, "
+        "direction kept; contact: leave the ball as the contact made it")
+    beta: float = _f(0.8, "β: launch-speed scale (scaled mode)")
+    nominal_speed: float = _f(10.0, "nominal launch speed (m/s) that β scales")
+
+    def __post_init__(self) -> None:
+        check(self.beta > 0, "beta", f"must be > 0, got {self.beta}")
+        check(self.beta <= 3.0, "beta", f"must be <= 3, got {self.beta}")
+        check(self.nominal_speed > 0, "nominal_speed", "must be > 0")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The two-agent penalty game."""
+
+    pitch: PitchConfig = _fl(PitchConfig, "penalty geometry")
+    timing: TimingConfig = _fl(TimingConfig, "rates and horizons")
+    launch: LaunchConfig = _fl(LaunchConfig, "launch-speed protocol (β)")
+    robots: RobotParams = _fl(RobotParams, "physical parameters θ")
+    skills: SkillsConfig = _fl(SkillsConfig, "which S-WBC drives each robot")
+    estimator: str = _f("", "path of a frozen intent-estimator directory; empty: no ŷ in the responder observation")
+
+
+# ----------------------------------------------------------------------------------------------- learning
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Game-level PPO (one learner per role)."""
+
+    lr: float = _f(3e-4, "Adam learning rate at the start")
+    lr_schedule: Literal["constant", "linear"] = _f("linear", "learning-rate schedule over the run")
+    gamma: float = _f(0.99, "discount")
+    gae_lambda: float = _f(0.95, "GAE λ")
+    clip: float = _f(0.2, "PPO surrogate clip ε")
+    value_clip: float = _f(0.2, "value-function clip (0 disables)")
+    entropy_coef: float = _f(0.01, "entropy bonus coefficient")
+    value_coef: float = _f(0.5, "value-loss coefficient")
+    max_grad_norm: float = _f(0.5, "gradient-norm clip")
+    epochs: int = _f(4, "optimisation epochs per batch")
+    minibatches: int = _f(4, "minibatches per epoch")
+    hidden: tuple[int, ...] = _f((64, 64), "MLP hidden sizes")
+    normalize_obs: bool = _f(True, "running observation normalisation")
+    normalize_adv: bool = _f(True, "per-batch advantage normalisation")
+    steps_per_iter: int = _f(256, "decision steps per role collected per learner iteration")
+
+    def __post_init__(self) -> None:
+        check(0 < self.lr < 1, "lr", "must be in (0, 1)")
+        check(0 < self.gamma <= 1, "gamma", "must be in (0, 1]")
+        check(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
+        check(0 < self.clip < 1, "clip", "must be in (0, 1)")
+        check(self.value_clip >= 0, "value_clip", "must be >= 0")
+        check(self.entropy_coef >= 0, "entropy_coef", "must be >= 0")
+        check(self.epochs >= 1, "epochs", "must be >= 1")
+        check(self.minibatches >= 1, "minibatches", "must be >= 1")
+        check(len(self.hidden) >= 1 and all(h > 0 for h in self.hidden), "hidden", "needs positive sizes")
+        check(self.steps_per_iter >= 8, "steps_per_iter", "must be >= 8")
+
+
+# ----------------------------------------------------------------------------------------------- league
+@dataclass(frozen=True)
+class LeagueConfig:
+    """PSRO-style league over a shared policy pool."""
+
+    iterations: int = _f(20, "learner iterations (each: collect, update both roles)")
+    snapshot_every: int = _f(5, "add both roles' current policies to the pool every N iterations")
+    meta_solver: Literal["uniform", "nash", "replicator"] = _f("nash", "meta-solver over the payoff matrix")
+    eval_episodes: int = _f(8, "evaluation episodes per new payoff-matrix cell")
+    archive_every: int = _f(10, "freeze a member into the archive every N iterations")
+    replicator_steps: int = _f(2000, "projected replicator dynamics steps")
+    replicator_lr: float = _f(0.1, "projected replicator dynamics step size")
+    record_eval: int = _f(2, "evaluation episodes per snapshot to record as MCAP")
+    checkpoint_every: int = _f(1, "write a checkpoint every N iterations")
+
+    def __post_init__(self) -> None:
+        check(self.iterations >= 1, "iterations", "must be >= 1")
+        check(self.snapshot_every >= 1, "snapshot_every", "must be >= 1")
+        check(self.eval_episodes >= 1, "eval_episodes", "must be >= 1")
+        check(self.archive_every >= 1, "archive_every", "must be >= 1")
+        check(self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1")
+        check(self.record_eval >= 0, "record_eval", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class WorkersConfig:
+    """Rollout workers: how many, envs each, CPUs each."""
+
+    num_workers: int = _f(1, "rollout workers")
+    envs_per_worker: int = _f(1, "PenaltyEnv instances per worker")
+    cpus_per_worker: float = _f(1.0, "Ray CPUs reserved per worker")
+    chunk_steps: int = _f(256, "decision steps per trajectory chunk message")
+    ray_address: str = _f("auto", "Ray address: auto (connect if a cluster is up, else start local) or host:port")
+    max_restarts: int = _f(3, "restarts allowed per worker before the run fails")
+
+    def __post_init__(self) -> None:
+        check(self.num_workers >= 1, "num_workers", "must be >= 1")
+        check(self.envs_per_worker >= 1, "envs_per_worker", "must be >= 1")
+        check(self.cpus_per_worker > 0, "cpus_per_worker", "must be > 0")
+        check(self.chunk_steps >= 1, "chunk_steps", "must be >= 1")
+        check(self.max_restarts >= 0, "max_restarts", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class LoggingConfig:
+    """Where metrics go."""
+
+    wandb: Literal["offline", "online", "disabled"] = _f("offline", "wandb mode; offline writes under the run dir")
+    project: str = _f("penalty-league", "wandb project name")
+    progress_every_s: float = _f(5.0, "seconds between terminal progress lines")
+
+
+# ----------------------------------------------------------------------------------------------- analysis
+@dataclass(frozen=True)
+class DicMapConfig:
+    """DIC-Map (Algorithm 1) settings."""
+
+    nominal_episodes: int = _f(40, "nominal initiator rollouts to branch from")
+    branch_leads_s: tuple[float, ...] = _f(
+        (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05), "leads before nominal contact where snapshots are stored")
+    branches_per_target: int = _f(1, "branch rollouts per (snapshot, target)")
+    eta: float = _f(0.5, "η: reachability threshold")
+    probe_policy: Literal["defer", "hold"] = _f("defer", "fixed responder probe policy during branches")
+    num_probe_workers: int = _f(1, "probe workers (threads/processes)")
+
+    def __post_init__(self) -> None:
+        check(self.nominal_episodes >= 1, "nominal_episodes", "must be >= 1")
+        check(0 < self.eta < 1, "eta", "must be in (0, 1)")
+        check(all(v > 0 for v in self.branch_leads_s), "branch_leads_s", "leads must be > 0")
+        check(self.branches_per_target >= 1, "branches_per_target", "must be >= 1")
+        check(self.num_probe_workers >= 1, "num_probe_workers", "must be >= 1")
+
+
+# ----------------------------------------------------------------------------------------------- run
+@dataclass(frozen=True)
+class RunConfig:
+    """A whole run: `python -m league.run --config FILE` reads one of these."""
+
+    seed: int = _f(0, "master seed")
+    env: EnvConfig = _fl(EnvConfig, "the penalty game")
+    learner: LearnerConfig = _fl(LearnerConfig, "game-level PPO")
+    league: LeagueConfig = _fl(LeagueConfig, "PSRO league")
+    workers: WorkersConfig = _fl(WorkersConfig, "rollout workers")
+    logging: LoggingConfig = _fl(LoggingConfig, "logging")
+    dicmap: DicMapConfig = _fl(DicMapConfig, "DIC-Map analysis")
+
+
+__all__ = [
+    "ConfigError", "DicMapConfig", "EnvConfig", "LaunchConfig", "LearnerConfig", "LeagueConfig",
+    "LoggingConfig", "PitchConfig", "RobotParams", "RunConfig", "SkillsConfig", "TimingConfig", "WorkersConfig",
+]

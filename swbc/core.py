@@ -1,0 +1,118 @@
+"""The body-layer boundary: one small interface for every soccer whole-body controller (S-WBC).
+
+Calling loop (this is what :class:`actors.env.PenaltyEnv` does)::
+
+    ctrl = SomeSWBC(handle, config)            # handle: where this robot lives in the compiled scene
+    ctrl.reset(model, data, rng)               # once per episode, after the scene pose is set
+    while not done:                            # strategic decisions, 10 Hz
+        ctrl.set_command(command)              # revisable at every decision; validated here
+        for _ in range(controls_per_decision): # S-WBC ticks, 50 Hz
+            ctrl.act(model, data)              # writes data.ctrl[handle.actuator_ids] (joint targets) and,
+                                               # only if it uses a balance assist, data.xfrc_applied[root]
+            for _ in range(substeps):          # physics, 500 Hz
+                mujoco.mj_step(model, data)
+    blob = ctrl.get_state()                    # plain data: numpy arrays, floats, ints, strings
+    ctrl.set_state(blob)                       # restores it exactly (branch rollouts depend on this)
+
+A controller never reads the game state (scores, opponent commands) and never writes the model. Its
+actuators are torque-limited position servos (``forcerange`` = the robot's torque limits), so whatever
+targets it writes, the torques stay inside the limits.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import mujoco
+import numpy as np
+
+StateBlob = dict[str, Any]
+
+
+class CommandError(ValueError):
+    """A strategic command the skill cannot accept (unknown region, NaN target, wrong type)."""
+
+
+@dataclass(frozen=True)
+class ShooterCommand:
+    """c^S: the target lateral point (m) on the goal plane."""
+
+    target_y: float
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.target_y, (int, float)) or not math.isfinite(self.target_y):
+            raise CommandError(f"shooter target_y must be a finite number, got {self.target_y!r}")
+
+
+@dataclass(frozen=True)
+class KeeperCommand:
+    """c^G: ``defer`` (stay centred and ready) or ``cover`` the lateral point ``target_y`` (m)."""
+
+    mode: Literal["defer", "cover"]
+    target_y: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("defer", "cover"):
+            raise CommandError(f"keeper mode must be 'defer' or 'cover', got {self.mode!r}")
+        if not isinstance(self.target_y, (int, float)) or not math.isfinite(self.target_y):
+            raise CommandError(f"keeper target_y must be a finite number, got {self.target_y!r}")
+
+
+@dataclass(frozen=True)
+class RobotHandle:
+    """Addresses of one robot inside a compiled scene (filled by :func:`swbc.scene.robot_handle`)."""
+
+    name: str
+    root_body: int                 # body id of the floating base (pelvis / base)
+    qpos_adr: np.ndarray           # qpos addresses: 7 free-joint entries, then the actuated joints
+    dof_adr: np.ndarray            # dof addresses: 6 free-joint dofs, then the actuated joints
+    actuator_ids: np.ndarray       # actuator ids in the robot's actuator order
+    joint_ids: np.ndarray          # hinge joint ids matching actuator_ids
+    body_ids: np.ndarray           # every body of the robot
+    geom_ids: np.ndarray           # every geom of the robot
+    torque_limits: np.ndarray      # N·m per actuator (after θ scaling)
+    total_mass: float              # kg (after θ scaling)
+
+    def joint_qpos(self, data: mujoco.MjData) -> np.ndarray:
+        return data.qpos[self.qpos_adr[7:]]
+
+    def joint_qvel(self, data: mujoco.MjData) -> np.ndarray:
+        return data.qvel[self.dof_adr[6:]]
+
+
+class SkillController(ABC):
+    """An S-WBC: turns a revisable strategic command into joint targets at the control rate."""
+
+    handle: RobotHandle
+
+    @abstractmethod
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        """Start an episode from the current scene pose."""
+
+    @abstractmethod
+    def set_command(self, command: Any) -> None:
+        """Accept a strategic command (validated; raise :class:`CommandError` on a bad one)."""
+
+    @abstractmethod
+    def act(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """One control tick: write this robot's actuator targets (and any bounded assist wrench)."""
+
+    @abstractmethod
+    def get_state(self) -> StateBlob:
+        """All internal state as plain data (copied, never aliased)."""
+
+    @abstractmethod
+    def set_state(self, state: StateBlob) -> None:
+        """Restore internal state saved by :meth:`get_state`."""
+
+    # Optional telemetry, read by the env after each control tick.
+    def assist_wrench(self) -> np.ndarray:
+        """The balance-assist wrench (fx, fy, fz, tx, ty, tz) applied at the last tick; zeros if none."""
+        return np.zeros(6)
+
+    def info(self) -> dict[str, float]:
+        """Small scalar telemetry (phase, etc.) for logging."""
+        return {}
