@@ -76,9 +76,12 @@ class PitchConfig:
     region_half_width: float = _f(0.35, "half-width of each aim region (m)")
     ball_radius: float = _f(0.11, "ball radius (m)")
     ball_mass: float = _f(0.43, "ball mass (kg)")
-    ball_rolling_friction: float = _f(0.02, "ball rolling friction coefficient (MuJoCo condim 6)")
+    ball_rolling_friction: float = _f(0.003, "ball rolling friction (MuJoCo condim-6 rolling coefficient, m)")
     ball_sliding_friction: float = _f(0.5, "ball sliding friction coefficient")
     keeper_x_offset: float = _f(0.35, "keeper start distance in front of the goal plane (m)")
+    keeper_yaw: float = _f(math.pi, "keeper start heading (rad); pi faces the shooter")
+    shooter_start: tuple[float, float, float] = _f(
+        (-1.2, 0.25, 0.0), "shooter start (x, y, yaw) behind the ball (m, m, rad)")
 
     def __post_init__(self) -> None:
         check(self.num_regions >= 2, "num_regions", f"K must be >= 2, got {self.num_regions}")
@@ -89,6 +92,8 @@ class PitchConfig:
                      "ball_radius", "ball_mass"):
             check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
         check(self.goal_distance >= 2.0, "goal_distance", "must be >= 2 m")
+        check(self.shooter_start[0] < -0.3, "shooter_start", "the shooter must start behind the ball (x < -0.3)")
+        check(0 < self.keeper_x_offset < self.goal_distance - 1.0, "keeper_x_offset", "must put the keeper in front of the goal")
         half = self.goal_width / 2
         for c in self.region_centers:
             check(abs(c) + self.region_half_width <= half + 1e-9, "region_centers",
@@ -186,6 +191,12 @@ class LearnerConfig:
     normalize_obs: bool = _f(True, "running observation normalisation")
     normalize_adv: bool = _f(True, "per-batch advantage normalisation")
     steps_per_iter: int = _f(256, "decision steps per role collected per learner iteration")
+    estimator_hidden: tuple[int, ...] = _f((64, 64), "intent-estimator f_ω MLP hidden sizes")
+    estimator_epochs: int = _f(30, "intent-estimator training epochs (supervised cross-entropy)")
+    estimator_lr: float = _f(1e-3, "intent-estimator Adam learning rate")
+    estimator_batch_size: int = _f(256, "intent-estimator minibatch size")
+    estimator_val_fraction: float = _f(
+        0.2, "fraction of the estimator data (whole episodes when grouped) held out for validation accuracy")
 
     def __post_init__(self) -> None:
         check(0 < self.lr < 1, "lr", "must be in (0, 1)")
@@ -198,6 +209,12 @@ class LearnerConfig:
         check(self.minibatches >= 1, "minibatches", "must be >= 1")
         check(len(self.hidden) >= 1 and all(h > 0 for h in self.hidden), "hidden", "needs positive sizes")
         check(self.steps_per_iter >= 8, "steps_per_iter", "must be >= 8")
+        check(len(self.estimator_hidden) >= 1 and all(h > 0 for h in self.estimator_hidden), "estimator_hidden",
+              "needs positive sizes")
+        check(self.estimator_epochs >= 1, "estimator_epochs", "must be >= 1")
+        check(0 < self.estimator_lr < 1, "estimator_lr", "must be in (0, 1)")
+        check(self.estimator_batch_size >= 1, "estimator_batch_size", "must be >= 1")
+        check(0 < self.estimator_val_fraction < 1, "estimator_val_fraction", "must be in (0, 1)")
 
 
 # ----------------------------------------------------------------------------------------------- league

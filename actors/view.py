@@ -1,0 +1,110 @@
+"""Watch an episode: MuJoCo's interactive viewer where a display exists, offscreen recording otherwise.
+
+    python -m actors.view [--seed S] [--config FILE] [--record FILE.mp4|FILE.png] [key=value ...]
+
+``--record x.mp4`` writes a video at 50 fps; ``--record x.png`` writes a keyframe strip (8 frames).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from configs.loader import exit_on_config_error, load
+from configs.schema import RunConfig
+
+
+def render_episode(env, seed: int, width: int = 480, height: int = 320, every: int = 1,
+                   camera: str | None = None) -> list[np.ndarray]:
+    """Run one episode (shooter aims at the last region, keeper defers) and return RGB frames per control tick."""
+    import mujoco
+
+    renderer = mujoco.Renderer(env.model, height, width)
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = [env.cfg.pitch.goal_distance * 0.45, 0.0, 0.4]
+    cam.distance, cam.azimuth, cam.elevation = 6.5, 205.0, -18.0
+    frames: list[np.ndarray] = []
+    env.reset(seed=seed)
+    tick = [0]
+    original = env._control_tick
+
+    def tick_and_render() -> None:
+        original()
+        if tick[0] % every == 0:
+            renderer.update_scene(env.data, camera=cam if camera is None else camera)
+            frames.append(renderer.render().copy())
+        tick[0] += 1
+
+    env._control_tick = tick_and_render
+    try:
+        while env.agents:
+            env.step({"initiator": env.cfg.pitch.num_regions - 1, "responder": 0})
+    finally:
+        env._control_tick = original
+        renderer.close()
+    return frames
+
+
+def keyframe_strip(frames: list[np.ndarray], n: int = 8) -> np.ndarray:
+    idx = np.linspace(0, len(frames) - 1, n).round().astype(int)
+    return np.concatenate([frames[i] for i in idx], axis=1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m actors.view", description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--config", default=None)
+    ap.add_argument("--record", default=None, help="FILE.mp4 or FILE.png: render offscreen instead")
+    ap.add_argument("overrides", nargs="*")
+    args = ap.parse_args(argv)
+    with exit_on_config_error():
+        cfg = load(RunConfig, args.config, args.overrides)
+    if args.record is not None:
+        out = Path(args.record)
+        if out.suffix not in (".mp4", ".png"):
+            print(f"error: --record must end in .mp4 or .png, got {out.name}", file=sys.stderr)
+            return 2
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from actors.env import PenaltyEnv
+
+        env = PenaltyEnv(cfg.env)
+        frames = render_episode(env, args.seed)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if out.suffix == ".png":
+            from PIL import Image
+
+            Image.fromarray(keyframe_strip(frames)).save(out)
+        else:
+            import imageio.v2 as imageio
+
+            imageio.mimwrite(out, frames, fps=int(cfg.env.timing.control_hz))
+        print(f"wrote {out} ({len(frames)} frames, outcome {env.result().outcome})")
+        return 0
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        print("error: no display found (DISPLAY is unset); use --record FILE.mp4 or --record FILE.png "
+              "to render offscreen", file=sys.stderr)
+        return 1
+    import mujoco.viewer
+
+    from actors.env import PenaltyEnv
+
+    env = PenaltyEnv(cfg.env)
+    env.reset(seed=args.seed)
+    with mujoco.viewer.launch_passive(env.model, env.data) as viewer:
+        while viewer.is_running() and env.agents:
+            t0 = time.perf_counter()
+            env.step({"initiator": cfg.env.pitch.num_regions - 1, "responder": 0})
+            viewer.sync()
+            time.sleep(max(0.0, 1.0 / cfg.env.timing.decision_hz - (time.perf_counter() - t0)))
+        while viewer.is_running():
+            time.sleep(0.05)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,101 @@
+"""Physics throughput: raw mj_step on the compiled scene vs physics steps inside PenaltyEnv.
+
+    python benchmarks/env_throughput.py [--episodes N] [--skills reference|hold]
+
+Prints one JSON object. Both are measured in this process, interleaved, on the same model:
+``raw_steps_per_s`` (a bare ``mujoco.mj_step`` loop replaying the same episode: its start state and the
+controls the S-WBCs wrote at every tick, so both do the same physical work),
+``env_steps_per_s`` (physics steps per wall second inside ``PenaltyEnv.step`` with both S-WBCs running),
+and ``ratio`` = env / raw (goal ≥ 0.8).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import mujoco
+import numpy as np
+
+from actors.env import PenaltyEnv
+from configs.loader import load
+from configs.schema import RunConfig
+
+
+def record_controls(env: PenaltyEnv, seed: int) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+    """Run one env episode and record its start state and the ctrl / applied wrenches of every control tick."""
+    env.reset(seed=seed)
+    m = env.model
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    start = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, env.data, start, spec)
+    ctrls, wrenches = [], []
+    original = env._control_tick
+
+    def tick() -> None:
+        original()
+        ctrls.append(env.data.ctrl.copy())
+        wrenches.append(env.data.xfrc_applied.copy())
+
+    env._control_tick = tick
+    try:
+        while env.agents:
+            env.step({"initiator": seed % env.cfg.pitch.num_regions, "responder": 0})
+    finally:
+        env._control_tick = original
+    return start, ctrls, wrenches
+
+
+def raw_rate(env: PenaltyEnv, start: np.ndarray, ctrls: list[np.ndarray], wrenches: list[np.ndarray]) -> float:
+    """Bare mj_step over the same trajectory: same start state, same ctrl per tick, no controllers."""
+    m = env.model
+    d = mujoco.MjData(m)
+    mujoco.mj_setState(m, d, start, mujoco.mjtState.mjSTATE_INTEGRATION)
+    sub = env.cfg.timing.substeps
+    t0 = time.perf_counter()
+    for c, w in zip(ctrls, wrenches, strict=True):
+        d.ctrl[:] = c
+        d.xfrc_applied[:] = w
+        mujoco.mj_step(m, d, nstep=sub)
+    return len(ctrls) * sub / (time.perf_counter() - t0)
+
+
+def env_rate(env: PenaltyEnv, seed: int) -> tuple[float, int]:
+    env.reset(seed=seed)
+    t0 = time.perf_counter()
+    while env.agents:
+        env.step({"initiator": seed % env.cfg.pitch.num_regions, "responder": 0})
+    wall = time.perf_counter() - t0
+    return env.state.sim_steps / wall, env.state.sim_steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--skills", default="reference", choices=["reference", "hold"])
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    cfg = load(RunConfig, overrides=[f"env.skills.shooter={args.skills}", f"env.skills.keeper={args.skills}"])
+    env = PenaltyEnv(cfg.env)
+    raws, envs, total = [], [], 0
+    for r in range(args.repeats):
+        for e in range(args.episodes):
+            seed = 100 * r + e
+            start, ctrls, wrenches = record_controls(env, seed)
+            raws.append(raw_rate(env, start, ctrls, wrenches))
+            rate, n = env_rate(env, seed)
+            envs.append(rate)
+            total += n
+    raw, inside = float(np.median(raws)), float(np.median(envs))
+    sim_time = total * cfg.env.timing.physics_dt
+    print(json.dumps({
+        "benchmark": "env_throughput", "skills": args.skills, "nq": env.model.nq, "nv": env.model.nv,
+        "raw_steps_per_s": round(raw, 1), "env_steps_per_s": round(inside, 1), "ratio": round(inside / raw, 3),
+        "realtime_factor": round(inside * cfg.env.timing.physics_dt, 2), "sim_s": round(sim_time, 2),
+        "goal_ratio": 0.8,
+    }))
+
+
+if __name__ == "__main__":
+    main()

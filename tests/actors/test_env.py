@@ -1,0 +1,125 @@
+"""PenaltyEnv with PD-hold skills: determinism, snapshot/restore identity, scripted-launch scoring."""
+
+import numpy as np
+import pytest
+
+from actors import scoring
+from actors.env import PenaltyEnv
+from configs.loader import load
+from configs.schema import RunConfig
+
+
+@pytest.fixture(scope="module")
+def hold_cfg():
+    return load(RunConfig, overrides=["env.skills.shooter=hold", "env.skills.keeper=hold"]).env
+
+
+@pytest.fixture(scope="module")
+def env(hold_cfg):
+    return PenaltyEnv(hold_cfg)
+
+
+def _roll(env, n, seed=3):
+    env.reset(seed=seed)
+    obs = None
+    for _ in range(n):
+        obs, *_ = env.step({"initiator": 1, "responder": 0})
+    return obs
+
+
+def test_spaces_and_shapes(env, hold_cfg):
+    obs, infos = env.reset(seed=0)
+    assert set(obs) == {"initiator", "responder"}
+    for a in env.possible_agents:
+        assert env.observation_space(a).contains(obs[a])
+    assert env.action_space("initiator").n == hold_cfg.pitch.num_regions
+    assert env.action_space("responder").n == hold_cfg.pitch.num_regions + 1
+
+
+def test_same_seed_same_episode(env):
+    a = _roll(env, 6)
+    qa = env.data.qpos.copy()
+    b = _roll(env, 6)
+    assert np.array_equal(qa, env.data.qpos)
+    assert np.array_equal(a["initiator"], b["initiator"])
+
+
+def test_snapshot_restore_is_bit_identical(env):
+    env.reset(seed=11)
+    # 200 physics steps = 4 decisions; then snapshot and continue.
+    for _ in range(4):
+        env.step({"initiator": 0, "responder": 0})
+    snap = env.snapshot()
+    trace = []
+    for _ in range(5):
+        obs, *_ = env.step({"initiator": 1, "responder": 2})
+        trace.append((env.data.qpos.copy(), env.data.qvel.copy(), obs["responder"].copy()))
+    env.restore(snap)
+    for q, v, o in trace:
+        obs, *_ = env.step({"initiator": 1, "responder": 2})
+        assert np.array_equal(q, env.data.qpos)
+        assert np.array_equal(v, env.data.qvel)
+        assert np.array_equal(o, obs["responder"])
+
+
+def _launch_to(env, y_target, speed=8.0, z_target=0.3, seed=0):
+    """Scripted ballistic launch from the spot toward (goal_x, y_target, z_target)."""
+    env.reset(seed=seed)
+    gx = env.cfg.pitch.goal_distance
+    r = env.cfg.pitch.ball_radius
+    dt = gx / speed
+    vy = y_target / dt
+    vz = (z_target - r + 0.5 * scoring.GRAVITY * dt * dt) / dt
+    env.launch_ball(np.array([speed, vy, vz]))
+    while env.agents:
+        env.step({"initiator": 0, "responder": 0})
+    return env.result()
+
+
+@pytest.mark.parametrize("y,side", [(0.85, 1), (-0.85, 0), (0.0, scoring.CENTRE)])
+def test_scripted_launch_scored_in_known_region(env, y, side):
+    # The keeper holds its stance on the centre line, so aim above it for the centre case.
+    res = _launch_to(env, y, z_target=0.6 if y == 0.0 else 0.3)
+    assert res.outcome == "goal"
+    assert res.side == side
+    assert abs(res.crossing_y - y) < 0.05
+
+
+def test_wide_shot_is_a_miss(env):
+    res = _launch_to(env, 2.0)
+    assert res.outcome == "miss" and res.side == scoring.OUTSIDE
+
+
+def test_blocked_ball_keeps_its_side(env):
+    # Straight at the keeper's body: blocked; the pre-block flight decides the side.
+    res = _launch_to(env, 0.15, z_target=0.15)
+    assert res.outcome == "save"
+    assert res.side == scoring.CENTRE
+    assert abs(res.crossing_y - 0.15) < 0.1
+
+
+def test_rewards_are_zero_sum(env):
+    env.reset(seed=1)
+    env.launch_ball(np.array([8.0, 0.85 / (7.5 / 8.0), 1.2]))
+    while env.agents:
+        _, rew, term, trunc, info = env.step({"initiator": 0, "responder": 0})
+    assert rew["initiator"] == -rew["responder"] and abs(rew["responder"]) == 5.0
+
+
+def test_decision_log_records_commands_beside_physics(env):
+    env.reset(seed=2)
+    env.step({"initiator": 0, "responder": 1})
+    env.step({"initiator": 1, "responder": 0})
+    log = env.state.log
+    assert [r.shooter_target for r in log] == [-0.85, 0.85]
+    assert log[0].keeper_mode == "cover" and log[1].keeper_mode == "defer"
+    assert log[1].t > log[0].t and log[0].ball_pos.shape == (3,)
+    assert env.state.switches == 1
+
+
+def test_bad_actions_rejected(env):
+    env.reset(seed=0)
+    with pytest.raises(ValueError):
+        env.step({"initiator": 5, "responder": 0})
+    with pytest.raises(ValueError):
+        env.step({"initiator": 0, "responder": -1})

@@ -1,0 +1,83 @@
+"""PayoffTable: growth, counts, rates, missing cells and the JSON round trip."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from league.payoff import PayoffTable
+
+
+def test_grows_per_role_and_tracks_missing_cells() -> None:
+    t = PayoffTable()
+    assert t.shape == (0, 0) and t.missing_cells() == []
+    assert t.add("initiator") == 0
+    assert t.missing_cells() == []  # no responders yet: no cells
+    assert t.add("responder") == 0
+    assert t.missing_cells() == [(0, 0)]
+    t.record(0, 0, saved=3, n=4)
+    assert t.add("initiator") == 1
+    assert t.add("responder") == 1
+    assert t.shape == (2, 2)
+    assert t.missing_cells() == [(0, 1), (1, 0), (1, 1)]
+    assert t.size("initiator") == 2 and t.size("responder") == 2
+
+
+def test_record_accumulates_and_rates_are_nan_where_unplayed() -> None:
+    t = PayoffTable(2, 1)
+    t.record(0, 0, saved=3, n=4)
+    t.record(0, 0, saved=1, n=4)
+    rates = t.rates()
+    assert rates[0, 0] == pytest.approx(0.5)
+    assert np.isnan(rates[1, 0])
+    assert t.saves().tolist() == [[4], [0]]
+    assert t.episodes().tolist() == [[8], [0]]
+
+
+def test_record_rejects_bad_counts_and_cells() -> None:
+    t = PayoffTable(1, 1)
+    with pytest.raises(ValueError):
+        t.record(0, 0, saved=5, n=4)
+    with pytest.raises(ValueError):
+        t.record(0, 0, saved=0, n=0)
+    with pytest.raises(IndexError):
+        t.record(1, 0, saved=0, n=1)
+    with pytest.raises(TypeError):
+        t.record(0, 0, saved=0.5, n=1)  # type: ignore[arg-type]
+    with pytest.raises(ValueError):
+        t.add("goalkeeper")  # type: ignore[arg-type]
+
+
+def test_copies_do_not_alias() -> None:
+    t = PayoffTable(1, 1)
+    c = t.copy()
+    c.record(0, 0, saved=1, n=1)
+    assert t.missing_cells() == [(0, 0)]
+    t.saves()[0, 0] = 99
+    assert t.saves()[0, 0] == 0
+
+
+def test_json_round_trip() -> None:
+    t = PayoffTable(2, 3)
+    t.record(0, 2, saved=7, n=8)
+    t.record(1, 0, saved=0, n=8)
+    blob = json.loads(json.dumps(t.to_dict()))
+    back = PayoffTable.from_dict(blob)
+    assert back == t
+    np.testing.assert_array_equal(back.rates(), t.rates())
+    assert PayoffTable.from_dict(PayoffTable().to_dict()).shape == (0, 0)
+    assert PayoffTable.from_dict(PayoffTable(2, 0).to_dict()).shape == (2, 0)
+
+
+def test_from_dict_rejects_malformed_blobs() -> None:
+    good = PayoffTable(1, 1).to_dict()
+    with pytest.raises(ValueError, match="malformed"):
+        PayoffTable.from_dict({k: v for k, v in good.items() if k != "saves"})
+    with pytest.raises(ValueError):
+        PayoffTable.from_dict({**good, "saves": [[2]], "episodes": [[1]]})
+    with pytest.raises(ValueError):
+        PayoffTable.from_dict({**good, "saves": [[0.5]]})
+    with pytest.raises(ValueError, match="format"):
+        PayoffTable.from_dict({**good, "format": 99})
