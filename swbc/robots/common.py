@@ -1,0 +1,181 @@
+"""Shared pieces of the two robot builders (:mod:`swbc.robots.g1`, :mod:`swbc.robots.go2`).
+
+Both builders describe their robot as plain data (bodies with explicit inertials, hinge joints,
+primitive geoms, sites) and hand it to the helpers here, so the MjSpec calls live in one place and the
+two robots get the same conventions:
+
+* every body carries an explicit inertial (mass, CoM, principal-axes quat, diagonal inertia), scaled by
+  ``RobotParams.mass_scale``; geoms never contribute mass;
+* collision geoms are primitives with ``contype=2, conaffinity=1`` (see :data:`ROBOT_CONTYPE`): they
+  touch the ground (contype 1) and the ball but never the robot itself or the other robot;
+* visual geoms are in group 1 with ``contype=conaffinity=0``; collision geoms are in group 3, so the
+  default renderer shows the coloured visual shapes only;
+* actuators are torque-limited position servos: ``force = kp (ctrl - q) - kd qdot``, clamped to
+  ``forcerange``; ``ctrlrange`` is the joint range.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from configs.schema import RobotParams
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+#: contype / conaffinity of every robot collision geom.
+ROBOT_CONTYPE = 2
+ROBOT_CONAFFINITY = 1
+#: contype / conaffinity / friction of the ground plane of a standalone spec.
+GROUND_CONTYPE = 1
+GROUND_CONAFFINITY = 3
+GROUND_FRICTION = 1.0
+GROUND_NAME = "floor"
+#: Physics timestep of a standalone spec (500 Hz, as the game's physics).
+TIMESTEP = 0.002
+
+VISUAL_GROUP = 1
+COLLISION_GROUP = 3
+
+IDENTITY_QUAT: Quat = (1.0, 0.0, 0.0, 0.0)
+#: The nominal parameters θ (every scale 1); the builders' default.
+DEFAULT_PARAMS = RobotParams()
+
+
+@dataclass(frozen=True)
+class Inertial:
+    """A body's inertial: mass (kg), CoM ``pos`` and principal-axes ``quat`` in the body frame, and the
+    principal moments ``diaginertia`` (kg·m²)."""
+
+    mass: float
+    pos: Vec3
+    quat: Quat
+    diaginertia: Vec3
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A primitive geom. ``size`` follows MuJoCo (sphere r; capsule/cylinder r, half-length; box
+    half-sizes). A capsule given by ``fromto`` ignores ``pos``/``quat``."""
+
+    type: mujoco.mjtGeom
+    size: tuple[float, ...]
+    pos: Vec3 = (0.0, 0.0, 0.0)
+    quat: Quat = IDENTITY_QUAT
+    fromto: tuple[float, float, float, float, float, float] | None = None
+
+
+def mirror_quat(q: Quat) -> Quat:
+    """The rotation mirrored through the body's xz-plane (y ↦ −y): (w, x, y, z) ↦ (w, −x, y, −z)."""
+    return (q[0], -q[1], q[2], -q[3])
+
+
+def yaw_quat(yaw: float) -> Quat:
+    """Quaternion (w, x, y, z) of a rotation by ``yaw`` rad about the world z axis."""
+    return (math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0))
+
+
+def free_joint_qpos(pos: Sequence[float], yaw: float) -> np.ndarray:
+    """The 7 qpos entries (position, then quaternion) of a free joint at ``pos`` turned by ``yaw``."""
+    if len(pos) != 3:
+        raise ValueError(f"pos must have 3 entries, got {len(pos)}")
+    return np.concatenate([np.asarray(pos, dtype=float), np.asarray(yaw_quat(yaw))])
+
+
+def new_spec() -> mujoco.MjSpec:
+    """An empty spec with a ground plane, 0.002 s timestep and the implicitfast integrator."""
+    spec = mujoco.MjSpec()
+    spec.compiler.degree = False
+    spec.option.timestep = TIMESTEP
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.worldbody.add_geom(
+        name=GROUND_NAME, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.05],
+        contype=GROUND_CONTYPE, conaffinity=GROUND_CONAFFINITY, friction=[GROUND_FRICTION, 0.005, 0.0001],
+        rgba=[0.25, 0.45, 0.25, 1.0])
+    spec.worldbody.add_light(name="robots_sun", pos=[0.0, 0.0, 4.0], dir=[0.0, 0.0, -1.0],
+                             type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    return spec
+
+
+def add_body(parent: mujoco.MjsBody, name: str, pos: Sequence[float], quat: Sequence[float] | None,
+             inertial: Inertial, mass_scale: float) -> mujoco.MjsBody:
+    """Add a child body with an explicit inertial; mass and inertia are multiplied by ``mass_scale``."""
+    body = parent.add_body(name=name, pos=list(pos), quat=list(quat or IDENTITY_QUAT))
+    body.explicitinertial = True
+    body.mass = inertial.mass * mass_scale
+    body.ipos = list(inertial.pos)
+    body.iquat = list(inertial.quat)
+    body.inertia = [v * mass_scale for v in inertial.diaginertia]
+    return body
+
+
+def add_hinge(spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, axis: Sequence[float],
+              limits: tuple[float, float], *, armature: float, frictionloss: float,
+              damping: float) -> mujoco.MjsJoint:
+    """Add a limited hinge joint at the body origin; ``limits`` are in rad (converted to degrees when
+    the spec's compiler reads angles in degrees, MJCF's default)."""
+    scale = 180.0 / math.pi if spec.compiler.degree else 1.0
+    return body.add_joint(
+        name=name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(axis), range=[v * scale for v in limits],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE, armature=armature, frictionloss=frictionloss,
+        damping=damping)
+
+
+def add_shape(body: mujoco.MjsBody, shape: Shape, *, name: str = "", collide: bool, rgba: Sequence[float],
+              friction: float = 1.0, priority: int = 0, condim: int = 3) -> mujoco.MjsGeom:
+    """Add ``shape`` to ``body`` as a collision geom (group 3, robot contype/conaffinity) or, with
+    ``collide=False``, as a massless visual geom (group 1, no contacts)."""
+    geom = body.add_geom(type=shape.type, rgba=list(rgba))
+    if name:
+        geom.name = name
+    size = list(shape.size) + [0.0] * (3 - len(shape.size))
+    geom.size = size
+    if shape.fromto is not None:
+        geom.fromto = list(shape.fromto)
+    else:
+        geom.pos = list(shape.pos)
+        geom.quat = list(shape.quat)
+    if collide:
+        geom.group = COLLISION_GROUP
+        geom.contype = ROBOT_CONTYPE
+        geom.conaffinity = ROBOT_CONAFFINITY
+        geom.condim = condim
+        geom.priority = priority
+        geom.friction = [friction, 0.005, 0.0001]
+    else:
+        geom.group = VISUAL_GROUP
+        geom.contype = 0
+        geom.conaffinity = 0
+        geom.mass = 0.0
+    return geom
+
+
+def add_position_servo(spec: mujoco.MjSpec, name: str, joint: str, *, kp: float, kd: float,
+                       ctrlrange: tuple[float, float], torque_limit: float) -> mujoco.MjsActuator:
+    """A torque-limited PD position servo on ``joint``.
+
+    ``force = kp (ctrl - q) - kd qdot`` (gainprm[0] = kp, biasprm[:3] = [0, -kp, -kd]), clamped to
+    ``±torque_limit``; ``ctrl`` is limited to ``ctrlrange``.
+    """
+    if torque_limit <= 0:
+        raise ValueError(f"{name}: torque limit must be > 0, got {torque_limit}")
+    act = spec.add_actuator(name=name, target=joint)
+    act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+    act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+    act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+    gain = np.zeros(10)
+    gain[0] = kp
+    bias = np.zeros(10)
+    bias[1], bias[2] = -kp, -kd
+    act.gainprm = gain
+    act.biasprm = bias
+    act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    act.ctrlrange = list(ctrlrange)
+    act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    act.forcerange = [-torque_limit, torque_limit]
+    return act
