@@ -1,0 +1,285 @@
+"""The base intent estimator f_ω: an MLP classifier of the initiator's final side Y ∈ {0..K−1} from the
+responder's observation history (paper Sec. III-A: ŷ_t = f_ω(h_t^G), frozen during self-play).
+
+Training (:func:`train_estimator`) is plain supervised cross-entropy with Adam on (history, final side)
+pairs, after fitting an observation normaliser on the training split. The validation split is drawn by
+``groups`` (episode ids) when given, so histories of one episode never straddle the split; the model keeps
+its train and validation accuracy.
+
+On disk (:meth:`EstimatorModel.save` / :meth:`EstimatorModel.load`) an estimator is a directory with
+``estimator.safetensors`` (network and normaliser tensors, sha256 in its metadata) and ``estimator.json``
+(obs shape, K, hidden sizes, accuracies, the tensor hash). Missing or corrupt files raise
+:class:`EstimatorLoadError`.
+
+CLI (the game layer supplies the data collection, so this module imports no simulator)::
+
+    python -m learners.estimator --config FILE --out DIR --data DATA.npz [key=value ...]
+
+``DATA.npz`` holds ``histories`` [N, H, D], ``labels`` [N] and optionally ``groups`` [N]. The league's entry
+point calls :func:`main` with ``collect=`` a callable that runs nominal rollouts instead of reading a file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import safetensors.numpy
+import torch
+from torch import nn
+
+from configs import loader
+from configs.schema import LearnerConfig, RunConfig
+from learners.core import Estimator
+from learners.io import atomic_write, content_hash
+from learners.model import mlp
+from learners.normalizer import RunningNormalizer
+
+WEIGHTS_FILE = "estimator.safetensors"
+META_FILE = "estimator.json"
+FORMAT = "penalty-league/estimator/1"
+
+
+class EstimatorLoadError(ValueError):
+    """An estimator directory is missing files, or its files are unreadable, corrupt or inconsistent."""
+
+
+@dataclass(frozen=True)
+class EstimatorData:
+    """Supervised data: ``histories`` float [N, H, D], ``labels`` int [N] in [0, K), ``groups`` int [N] or None."""
+
+    histories: np.ndarray
+    labels: np.ndarray
+    groups: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        h = np.asarray(self.histories, dtype=np.float32)
+        y = np.asarray(self.labels)
+        if h.ndim != 3 or len(h) == 0:
+            raise ValueError(f"estimator histories must be a non-empty [N, H, D] array, got shape {h.shape}")
+        if y.shape != (len(h),) or not np.issubdtype(y.dtype, np.integer):
+            raise ValueError(f"estimator labels must be integers of shape ({len(h)},), got {y.dtype} {y.shape}")
+        object.__setattr__(self, "histories", h)
+        object.__setattr__(self, "labels", y.astype(np.int64))
+        if self.groups is not None:
+            g = np.asarray(self.groups)
+            if g.shape != (len(h),):
+                raise ValueError(f"estimator groups must have shape ({len(h)},), got {g.shape}")
+            object.__setattr__(self, "groups", g)
+
+
+@dataclass(frozen=True)
+class EstimatorReport:
+    """What training measured (stored in ``estimator.json``)."""
+
+    train_accuracy: float
+    val_accuracy: float
+    num_train: int
+    num_val: int
+    epochs: int
+
+
+class EstimatorModel(Estimator):
+    """f_ω: normaliser → tanh MLP → softmax over the K sides."""
+
+    def __init__(self, obs_shape: tuple[int, int], num_sides: int, hidden: tuple[int, ...], seed: int = 0,
+                 report: EstimatorReport | None = None) -> None:
+        self.obs_shape = (int(obs_shape[0]), int(obs_shape[1]))
+        if min(self.obs_shape) < 1 or num_sides < 2 or not hidden or min(hidden) < 1:
+            raise ValueError(f"invalid estimator shape: obs {obs_shape}, K {num_sides}, hidden {hidden}")
+        self._num_sides = int(num_sides)
+        self.hidden = tuple(int(h) for h in hidden)
+        self.net = mlp(self.obs_shape[0] * self.obs_shape[1], self.hidden, self._num_sides, 1.0,
+                       torch.Generator().manual_seed(int(seed)))
+        self.normalizer = RunningNormalizer((self.obs_shape[1],))
+        self.report = report
+
+    @property
+    def num_sides(self) -> int:
+        return self._num_sides
+
+    def logits(self, obs: torch.Tensor) -> torch.Tensor:
+        """Logits [B, K] for *normalised* histories [B, H, D] (training path)."""
+        return self.net(obs.flatten(1))
+
+    def _prepare(self, obs_history: np.ndarray) -> torch.Tensor:
+        obs = np.asarray(obs_history, dtype=np.float32)
+        if obs.ndim != 3 or obs.shape[1:] != self.obs_shape:
+            raise ValueError(f"estimator expects histories [B, {self.obs_shape[0]}, {self.obs_shape[1]}], "
+                             f"got {obs.shape}")
+        return torch.from_numpy(self.normalizer.normalize(obs))
+
+    def predict(self, obs_history: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            return torch.softmax(self.logits(self._prepare(obs_history)), dim=-1).numpy()
+
+    def accuracy(self, histories: np.ndarray, labels: np.ndarray) -> float:
+        """Fraction of histories whose most probable side equals the label."""
+        return float((self.predict(histories).argmax(axis=1) == np.asarray(labels)).mean())
+
+    # ------------------------------------------------------------------------------------------- files
+    def tensors(self) -> dict[str, np.ndarray]:
+        out = {f"net.{k}": v.detach().cpu().numpy().copy() for k, v in self.net.state_dict().items()}
+        out.update({f"obs_norm.{k}": v for k, v in self.normalizer.state_dict().items()})
+        return out
+
+    def save(self, directory: str | Path) -> Path:
+        """Write ``estimator.safetensors`` and ``estimator.json`` into ``directory`` (created if needed)."""
+        out = Path(directory)
+        out.mkdir(parents=True, exist_ok=True)
+        tensors = self.tensors()
+        digest = content_hash(tensors)
+        meta = {
+            "format": FORMAT, "obs_shape": list(self.obs_shape), "num_sides": self.num_sides,
+            "hidden": list(self.hidden), "sha256": digest,
+            "report": None if self.report is None else asdict(self.report),
+        }
+        atomic_write(out / WEIGHTS_FILE, safetensors.numpy.save(tensors, metadata={"format": FORMAT, "sha256": digest}))
+        atomic_write(out / META_FILE, (json.dumps(meta, indent=2) + "\n").encode())
+        return out
+
+    @classmethod
+    def load(cls, directory: str | Path) -> EstimatorModel:
+        """Rebuild a saved estimator; raise :class:`EstimatorLoadError` on any problem."""
+        d = Path(directory)
+        meta_path, weights_path = d / META_FILE, d / WEIGHTS_FILE
+        for p in (meta_path, weights_path):
+            if not p.is_file():
+                raise EstimatorLoadError(f"{p}: file not found (is {d} an estimator directory?)")
+        try:
+            meta = json.loads(meta_path.read_text())
+            if meta.get("format") != FORMAT:
+                raise ValueError(f"format is {meta.get('format')!r}, expected {FORMAT!r}")
+            report = None if meta.get("report") is None else EstimatorReport(**meta["report"])
+            model = cls(tuple(meta["obs_shape"]), int(meta["num_sides"]), tuple(meta["hidden"]), report=report)
+        except (ValueError, KeyError, TypeError) as err:
+            raise EstimatorLoadError(f"{meta_path}: invalid estimator metadata ({type(err).__name__}: {err})") from None
+        try:
+            tensors = safetensors.numpy.load(weights_path.read_bytes())
+        except Exception as err:  # SafetensorError and friends: the file is not a valid safetensors file
+            raise EstimatorLoadError(f"{weights_path}: not a readable safetensors file ({err})") from None
+        if content_hash(tensors) != meta.get("sha256"):
+            raise EstimatorLoadError(f"{weights_path}: content hash does not match {META_FILE} (corrupt or mixed files)")
+        try:
+            model.net.load_state_dict({k[4:]: torch.from_numpy(v.copy()) for k, v in tensors.items()
+                                       if k.startswith("net.")}, strict=True)
+            model.normalizer.load_state_dict({k: tensors[f"obs_norm.{k}"] for k in ("mean", "var", "count")})
+        except (RuntimeError, KeyError, ValueError) as err:
+            raise EstimatorLoadError(f"{weights_path}: tensors do not fit {META_FILE}: {err}") from None
+        model.net.eval()
+        return model
+
+
+def split_indices(n: int, val_fraction: float, rng: np.random.Generator,
+                  groups: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(train, val) index arrays; whole groups go to one side when ``groups`` is given. Both non-empty."""
+    if groups is None:
+        groups = np.arange(n)
+    unique = np.unique(groups)
+    if len(unique) < 2:
+        raise ValueError(f"need at least 2 samples/groups to split train and validation, got {len(unique)}")
+    num_val = min(max(1, round(val_fraction * len(unique))), len(unique) - 1)
+    val_groups = rng.permutation(unique)[:num_val]
+    is_val = np.isin(groups, val_groups)
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+def train_estimator(histories: np.ndarray, labels: np.ndarray, cfg: LearnerConfig, *, num_sides: int,
+                    seed: int = 0, groups: np.ndarray | None = None) -> EstimatorModel:
+    """Fit f_ω on (history, final side) pairs with the ``cfg.estimator_*`` settings; deterministic in ``seed``.
+
+    Args:
+        histories: float [N, H, D] responder observation histories (without ŷ).
+        labels: int [N], the realised final side Y of each history's episode, in [0, num_sides).
+        cfg: the learner config (``estimator_hidden/epochs/lr/batch_size/val_fraction``).
+        num_sides: K.
+        seed: seeds the split, the init and the minibatch order.
+        groups: optional episode id per history; the validation split then holds out whole episodes.
+    """
+    data = EstimatorData(histories, labels, groups)
+    if data.labels.min() < 0 or data.labels.max() >= num_sides:
+        raise ValueError(f"estimator labels must be in [0, {num_sides}), got range "
+                         f"[{data.labels.min()}, {data.labels.max()}]")
+    rng = np.random.default_rng(seed)
+    train_idx, val_idx = split_indices(len(data.labels), cfg.estimator_val_fraction, rng, data.groups)
+    model = EstimatorModel(data.histories.shape[1:], num_sides, cfg.estimator_hidden, seed=seed)
+    model.normalizer.update(data.histories[train_idx])
+    x = torch.from_numpy(model.normalizer.normalize(data.histories[train_idx]))
+    y = torch.from_numpy(data.labels[train_idx])
+    optimizer = torch.optim.Adam(model.net.parameters(), lr=cfg.estimator_lr)
+    gen = torch.Generator().manual_seed(seed + 1)
+    loss_fn = nn.CrossEntropyLoss()
+    model.net.train()
+    for _ in range(cfg.estimator_epochs):
+        perm = torch.randperm(len(y), generator=gen)
+        for idx in perm.split(cfg.estimator_batch_size):
+            loss = loss_fn(model.logits(x[idx]), y[idx])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+    model.net.eval()
+    model.report = EstimatorReport(
+        train_accuracy=model.accuracy(data.histories[train_idx], data.labels[train_idx]),
+        val_accuracy=model.accuracy(data.histories[val_idx], data.labels[val_idx]),
+        num_train=int(len(train_idx)), num_val=int(len(val_idx)), epochs=cfg.estimator_epochs,
+    )
+    return model
+
+
+def load_data(path: str | Path) -> EstimatorData:
+    """Read ``histories``, ``labels`` and optional ``groups`` from an ``.npz`` (no pickle)."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return EstimatorData(f["histories"], f["labels"], f["groups"] if "groups" in f.files else None)
+    except (OSError, KeyError, ValueError) as err:
+        raise ValueError(f"{path}: cannot read estimator data ({err})") from None
+
+
+Collect = Callable[[RunConfig, int], EstimatorData]
+
+
+def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> int:
+    """Train and save a base estimator; print a one-line JSON summary. Returns the exit code.
+
+    ``collect(run_config, seed)`` supplies the data (nominal rollouts, from the game layer); ``--data``
+    reads an ``.npz`` instead. Config errors exit 2 with one line, as everywhere.
+    """
+    parser = argparse.ArgumentParser(prog="python -m learners.estimator",
+                                     description="Train the base intent estimator f_ω and save it to a directory.")
+    parser.add_argument("--config", required=True, help="run config YAML (learner.estimator_* and env.pitch used)")
+    parser.add_argument("--out", required=True, help="output directory for estimator.safetensors/.json")
+    parser.add_argument("--data", help="npz with histories/labels[/groups]; default: collect from the env")
+    parser.add_argument("overrides", nargs="*", help="dotted key=value config overrides")
+    args = parser.parse_args(argv)
+    with loader.exit_on_config_error():
+        cfg = loader.load(RunConfig, args.config, args.overrides)
+    if args.data is not None:
+        try:
+            data = load_data(args.data)
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+    elif collect is not None:
+        data = collect(cfg, cfg.seed)
+    else:
+        print("error: no --data given and no data collector wired into this entry point", file=sys.stderr)
+        return 2
+    model = train_estimator(data.histories, data.labels, cfg.learner, num_sides=cfg.env.pitch.num_regions,
+                            seed=cfg.seed, groups=data.groups)
+    out = model.save(args.out)
+    print(json.dumps({"out": str(out), **(asdict(model.report) if model.report else {})}))
+    return 0
+
+
+__all__ = [
+    "Collect", "EstimatorData", "EstimatorLoadError", "EstimatorModel", "EstimatorReport", "load_data", "main",
+    "split_indices", "train_estimator",
+]
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,145 @@
+"""The game-level actor–critic π_φ^game(c | h), V_φ(h) over a flattened observation history.
+
+Input: a (normalised) observation history ``obs`` [B, H, D] (H = ``timing.history_len``), flattened to
+[B, H·D]. Two separate MLPs (tanh hidden layers, orthogonal init, as in CleanRL/rsl_rl) read it:
+
+- **Actor head**: logits [B, n_actions] of a Categorical over the role's discrete strategic actions.
+
+  - initiator (G1 shooter): ``n_actions = K``; action k aims at terminal region k (``pitch.region_centers[k]``).
+  - responder (Go2 keeper): ``n_actions = K + 1``; action 0 = defer (stay centred and ready), action 1 + k =
+    cover region k. The responder's observation already carries ŷ_t = f_ω(h_t^G) (the env appends it).
+
+- **Critic head**: a scalar state value [B].
+
+The paper's optional fine-offset Gaussian head (a continuous lateral offset inside the aimed region) is not
+built: the strategic action is the region index, and the game layer maps it to the region centre.
+
+The mapping from action indices to :mod:`swbc` commands lives in the game layer; :func:`num_actions` is the
+one place the sizes are defined. Initialisation is a pure function of ``seed`` (its own torch.Generator;
+the global torch RNG is never touched).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import nn
+from torch.distributions import Categorical
+
+Role = Literal["initiator", "responder"]
+
+
+def num_actions(role: Role, num_regions: int) -> int:
+    """Size of the role's discrete action set: K for the initiator, K + 1 (defer + K covers) for the responder."""
+    if num_regions < 2:
+        raise ValueError(f"num_regions must be >= 2, got {num_regions}")
+    if role == "initiator":
+        return num_regions
+    if role == "responder":
+        return num_regions + 1
+    raise ValueError(f"role must be 'initiator' or 'responder', got {role!r}")
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """Architecture of one actor–critic: enough to rebuild it from :class:`learners.core.Weights`."""
+
+    obs_shape: tuple[int, int]
+    n_actions: int
+    hidden: tuple[int, ...] = (64, 64)
+
+    def __post_init__(self) -> None:
+        obs_shape = tuple(int(s) for s in self.obs_shape)
+        hidden = tuple(int(h) for h in self.hidden)
+        if len(obs_shape) != 2 or min(obs_shape) < 1:
+            raise ValueError(f"PolicySpec.obs_shape must be (history_len, obs_dim) >= 1, got {self.obs_shape}")
+        if int(self.n_actions) < 2:
+            raise ValueError(f"PolicySpec.n_actions must be >= 2, got {self.n_actions}")
+        if not hidden or min(hidden) < 1:
+            raise ValueError(f"PolicySpec.hidden needs positive sizes, got {self.hidden}")
+        object.__setattr__(self, "obs_shape", obs_shape)
+        object.__setattr__(self, "n_actions", int(self.n_actions))
+        object.__setattr__(self, "hidden", hidden)
+
+    @classmethod
+    def for_role(cls, role: Role, obs_shape: tuple[int, int], num_regions: int,
+                 hidden: tuple[int, ...] = (64, 64)) -> PolicySpec:
+        """The spec of ``role``'s policy for K = ``num_regions`` (action count from :func:`num_actions`)."""
+        return cls(obs_shape=obs_shape, n_actions=num_actions(role, num_regions), hidden=hidden)
+
+    @property
+    def flat_obs_dim(self) -> int:
+        return self.obs_shape[0] * self.obs_shape[1]
+
+    def to_json(self) -> str:
+        return json.dumps({"obs_shape": list(self.obs_shape), "n_actions": self.n_actions,
+                           "hidden": list(self.hidden)}, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> PolicySpec:
+        data = json.loads(text)
+        return cls(obs_shape=tuple(data["obs_shape"]), n_actions=data["n_actions"], hidden=tuple(data["hidden"]))
+
+
+def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, out_gain: float, generator: torch.Generator) -> nn.Sequential:
+    """tanh MLP with orthogonal weights (gain √2 hidden, ``out_gain`` last) and zero biases."""
+    layers: list[nn.Module] = []
+    dims = (in_dim, *hidden)
+    for a, b in zip(dims[:-1], dims[1:], strict=True):
+        layers += [_linear(a, b, math.sqrt(2.0), generator), nn.Tanh()]
+    layers.append(_linear(dims[-1], out_dim, out_gain, generator))
+    return nn.Sequential(*layers)
+
+
+def _linear(a: int, b: int, gain: float, generator: torch.Generator) -> nn.Linear:
+    layer = nn.Linear(a, b)
+    with torch.no_grad():
+        nn.init.orthogonal_(layer.weight, gain=gain, generator=generator)
+        layer.bias.zero_()
+    return layer
+
+
+class ActorCritic(nn.Module):
+    """Separate actor and critic MLPs over the flattened history. See the module docstring for the heads."""
+
+    def __init__(self, obs_shape: tuple[int, int], n_actions: int, hidden: tuple[int, ...] = (64, 64),
+                 seed: int = 0) -> None:
+        super().__init__()
+        self.spec = PolicySpec(obs_shape=obs_shape, n_actions=n_actions, hidden=hidden)
+        gen = torch.Generator().manual_seed(int(seed))
+        self.actor = mlp(self.spec.flat_obs_dim, self.spec.hidden, self.spec.n_actions, 0.01, gen)
+        self.critic = mlp(self.spec.flat_obs_dim, self.spec.hidden, 1, 1.0, gen)
+
+    @classmethod
+    def from_spec(cls, spec: PolicySpec, seed: int = 0) -> ActorCritic:
+        return cls(spec.obs_shape, spec.n_actions, spec.hidden, seed=seed)
+
+    def _flat(self, obs: torch.Tensor) -> torch.Tensor:
+        if obs.dim() != 3 or tuple(obs.shape[1:]) != self.spec.obs_shape:
+            raise ValueError(f"ActorCritic expects obs [B, {self.spec.obs_shape[0]}, {self.spec.obs_shape[1]}], "
+                             f"got {tuple(obs.shape)}")
+        return obs.reshape(obs.shape[0], -1)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(logits [B, n_actions], value [B]) for normalised histories [B, H, D]."""
+        flat = self._flat(obs)
+        return self.actor(flat), self.critic(flat).squeeze(-1)
+
+    def distribution(self, obs: torch.Tensor) -> Categorical:
+        return Categorical(logits=self.actor(self._flat(obs)))
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.critic(self._flat(obs)).squeeze(-1)
+
+    def evaluate(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(log π(actions | obs), entropy, value), each [B] — what the PPO loss needs."""
+        logits, value = self.forward(obs)
+        dist = Categorical(logits=logits)
+        return dist.log_prob(actions), dist.entropy(), value
+
+
+__all__ = ["ActorCritic", "PolicySpec", "Role", "mlp", "num_actions"]

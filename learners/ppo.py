@@ -1,0 +1,257 @@
+"""Game-level PPO: :class:`PPOLearner` (the :class:`~learners.core.Learner`) and :class:`TorchPolicy`
+(the :class:`~learners.core.GamePolicy` that workers and pool members run from :class:`~learners.core.Weights`).
+
+One update on a batch (``cfg`` is a :class:`configs.schema.LearnerConfig`):
+
+1. GAE(γ, λ) advantages and returns from the behaviour policy's ``values`` (:func:`learners.storage.compute_gae`);
+   advantages normalised over the whole batch when ``normalize_adv``.
+2. Observations normalised with the *current* running statistics — the ones shipped in the weights the
+   workers acted with — so the importance ratio starts at 1 for on-policy data.
+3. ``epochs`` passes over ``minibatches`` random minibatches (permutations drawn from the learner's own
+   ``torch.Generator``), each one Adam step on
+   ``L = L_clip + value_coef · L_V − entropy_coef · H`` with
+   ``L_clip = E[max(−A·ρ, −A·clip(ρ, 1 ± ε))]`` and
+   ``L_V = ½ E[max((V − R)², (V_old + clip(V − V_old, ±value_clip) − R)²)]`` (plain ½(V − R)² when
+   ``value_clip`` is 0), after clipping the global gradient norm to ``max_grad_norm`` (no clip if ≤ 0).
+4. The observation statistics absorb the batch, the learning rate follows the schedule, version += 1.
+
+Determinism: the model init and the minibatch permutations come from generators seeded by ``seed``, and
+nothing else in an update draws random numbers, so two learners with the same seed fed the same batches
+have identical parameters. The caller fixes ``torch.set_num_threads``; the global torch RNG is not used.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from configs.schema import LearnerConfig
+from learners.core import GamePolicy, Learner, Weights
+from learners.model import ActorCritic, PolicySpec
+from learners.normalizer import RunningNormalizer
+from learners.storage import TrajectoryBatch, compute_gae
+
+_MODEL_PREFIX = "model."
+_NORM_PREFIX = "obs_norm."
+
+
+def scheduled_lr(cfg: LearnerConfig, update_index: int, total_updates: int) -> float:
+    """Learning rate for the ``update_index``-th update (0-based).
+
+    ``constant``: ``cfg.lr``. ``linear``: ``cfg.lr · (1 − update_index / total_updates)``, i.e. from ``cfg.lr``
+    at the first update down to ``cfg.lr / total_updates`` at the last; 0 for updates past the total.
+    """
+    if cfg.lr_schedule == "constant":
+        return cfg.lr
+    return cfg.lr * max(0.0, 1.0 - update_index / total_updates)
+
+
+def weights_to_model(model: nn.Module, weights: Weights) -> RunningNormalizer | None:
+    """Load ``weights`` into ``model`` in place; return the observation normaliser it carries (or None)."""
+    params = {k[len(_MODEL_PREFIX):]: torch.from_numpy(np.array(v)) for k, v in weights.tensors.items()
+              if k.startswith(_MODEL_PREFIX)}
+    try:
+        model.load_state_dict(params, strict=True)
+    except RuntimeError as err:
+        raise ValueError(f"weights (version {weights.version}) do not fit this model: {err}") from None
+    if _NORM_PREFIX + "mean" not in weights.tensors:
+        return None
+    mean = weights.tensors[_NORM_PREFIX + "mean"]
+    norm = RunningNormalizer(mean.shape)
+    norm.load_state_dict({k: weights.tensors[_NORM_PREFIX + k] for k in ("mean", "var", "count")})
+    return norm
+
+
+class PPOLearner(Learner):
+    """Clipped-surrogate PPO on one role's :class:`ActorCritic`. See the module docstring for one update.
+
+    Args:
+        spec: the actor–critic architecture (obs shape, action count, hidden sizes).
+        cfg: hyper-parameters (:class:`LearnerConfig`; ``cfg.hidden`` is not read — ``spec.hidden`` rules).
+        total_updates: updates the linear lr schedule spans (normally ``league.iterations``).
+        seed: seeds the parameter init and the minibatch generator.
+    """
+
+    def __init__(self, spec: PolicySpec, cfg: LearnerConfig, total_updates: int, seed: int = 0) -> None:
+        if total_updates < 1:
+            raise ValueError(f"total_updates must be >= 1, got {total_updates}")
+        self.spec = spec
+        self.cfg = cfg
+        self.total_updates = int(total_updates)
+        self.seed = int(seed)
+        self.model = ActorCritic.from_spec(spec, seed=self.seed)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=scheduled_lr(cfg, 0, self.total_updates),
+                                          eps=1e-5)
+        self.normalizer = RunningNormalizer((spec.obs_shape[1],))
+        self.generator = torch.Generator().manual_seed(self.seed + 1)
+        self.version = 0
+        self.num_updates = 0
+
+    # ------------------------------------------------------------------------------------------- Learner
+    def update(self, batch: TrajectoryBatch) -> dict[str, float]:
+        cfg = self.cfg
+        n = len(batch)
+        if n == 0:
+            raise ValueError("PPOLearner.update: empty batch")
+        if batch.obs_shape != self.spec.obs_shape:
+            raise ValueError(f"PPOLearner.update: batch obs shape {batch.obs_shape} != spec {self.spec.obs_shape}")
+        if batch.actions.min() < 0 or batch.actions.max() >= self.spec.n_actions:
+            raise ValueError(f"PPOLearner.update: actions outside [0, {self.spec.n_actions})")
+
+        advantages, returns = compute_gae(batch, cfg.gamma, cfg.gae_lambda)
+        lr = scheduled_lr(cfg, self.num_updates, self.total_updates)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+
+        obs_np = self.normalizer.normalize(batch.obs) if cfg.normalize_obs else batch.obs
+        obs = torch.from_numpy(obs_np)
+        actions = torch.from_numpy(batch.actions)
+        old_logp = torch.from_numpy(batch.logp)
+        old_values = torch.from_numpy(batch.values)
+        ret = torch.from_numpy(returns)
+        adv = torch.from_numpy(advantages)
+        if cfg.normalize_adv and n > 1:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+
+        max_norm = cfg.max_grad_norm if cfg.max_grad_norm > 0 else math.inf
+        sums = dict.fromkeys(("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm"), 0.0)
+        steps = 0
+        self.model.train()
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(n, generator=self.generator)
+            for idx in torch.tensor_split(perm, min(cfg.minibatches, n)):
+                logp, entropy, value = self.model.evaluate(obs[idx], actions[idx])
+                log_ratio = logp - old_logp[idx]
+                ratio = log_ratio.exp()
+                a = adv[idx]
+                policy_loss = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
+                v_err = (value - ret[idx]).pow(2)
+                if cfg.value_clip > 0:
+                    v_clipped = old_values[idx] + (value - old_values[idx]).clamp(-cfg.value_clip, cfg.value_clip)
+                    v_err = torch.max(v_err, (v_clipped - ret[idx]).pow(2))
+                value_loss = 0.5 * v_err.mean()
+                entropy_mean = entropy.mean()
+                loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy_mean
+
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                grad_norm = nn.utils.clip_grad_norm_(self.model.parameters(), max_norm)
+                self.optimizer.step()
+
+                with torch.no_grad():
+                    sums["policy_loss"] += policy_loss.item()
+                    sums["value_loss"] += value_loss.item()
+                    sums["entropy"] += entropy_mean.item()
+                    sums["approx_kl"] += ((ratio - 1) - log_ratio).mean().item()
+                    sums["clip_frac"] += ((ratio - 1).abs() > cfg.clip).float().mean().item()
+                    sums["grad_norm"] += float(grad_norm)
+                steps += 1
+
+        if cfg.normalize_obs:
+            self.normalizer.update(batch.obs)
+        self.num_updates += 1
+        self.version += 1
+
+        metrics = {k: v / steps for k, v in sums.items()}
+        var_ret = float(np.var(returns))
+        metrics["explained_variance"] = (float(1.0 - np.var(returns - batch.values) / var_ret)
+                                         if var_ret > 0 else float("nan"))
+        metrics["lr"] = lr
+        metrics["num_steps"] = float(n)
+        metrics["mean_reward"] = float(batch.rewards.mean())
+        metrics["version"] = float(self.version)
+        return metrics
+
+    def weights(self) -> Weights:
+        tensors = {_MODEL_PREFIX + k: v.detach().cpu().numpy() for k, v in self.model.state_dict().items()}
+        if self.cfg.normalize_obs:
+            tensors.update({_NORM_PREFIX + k: v for k, v in self.normalizer.state_dict().items()})
+        return Weights(version=self.version, tensors=tensors)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "spec": self.spec.to_json(),
+            "version": self.version,
+            "num_updates": self.num_updates,
+            "model": dict(self.model.state_dict()),
+            "optimizer": self.optimizer.state_dict(),
+            "normalizer": self.normalizer.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if PolicySpec.from_json(state["spec"]) != self.spec:
+            raise ValueError(f"learner state is for {state['spec']}, this learner is {self.spec.to_json()}")
+        self.model.load_state_dict(state["model"], strict=True)
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.normalizer.load_state_dict(state["normalizer"])
+        self.generator.set_state(state["generator"])
+        self.version = int(state["version"])
+        self.num_updates = int(state["num_updates"])
+
+
+class TorchPolicy(GamePolicy):
+    """Inference-only actor–critic built from :class:`Weights`; numpy in, numpy out, no autograd.
+
+    ``deterministic=True`` takes the most probable action (evaluation); otherwise actions are sampled from the
+    Categorical with the caller's numpy generator, so a worker's rollouts are reproducible from its seed.
+    """
+
+    def __init__(self, spec: PolicySpec, weights: Weights, deterministic: bool = False) -> None:
+        self.spec = spec
+        self.deterministic = deterministic
+        self.model = ActorCritic.from_spec(spec)
+        self.model.eval()
+        self.normalizer: RunningNormalizer | None = None
+        self.version = -1
+        self.load(weights)
+
+    def load(self, weights: Weights) -> None:
+        """Swap in a new snapshot (any version)."""
+        self.normalizer = weights_to_model(self.model, weights)
+        self.version = weights.version
+
+    def _prepare(self, obs_history: np.ndarray) -> torch.Tensor:
+        obs = np.asarray(obs_history, dtype=np.float32)
+        if obs.ndim != 3 or obs.shape[1:] != self.spec.obs_shape:
+            raise ValueError(f"TorchPolicy expects obs_history [B, {self.spec.obs_shape[0]}, "
+                             f"{self.spec.obs_shape[1]}], got {obs.shape}")
+        if self.normalizer is not None:
+            obs = self.normalizer.normalize(obs)
+        return torch.from_numpy(np.ascontiguousarray(obs))
+
+    def log_probs(self, obs_history: np.ndarray) -> np.ndarray:
+        """log π(· | h) as float32 [B, n_actions]."""
+        with torch.inference_mode():
+            logits = self.model.actor(self._prepare(obs_history).flatten(1))
+            return torch.log_softmax(logits, dim=-1).numpy()
+
+    def probs(self, obs_history: np.ndarray) -> np.ndarray:
+        """π(· | h) as float32 [B, n_actions]."""
+        return np.exp(self.log_probs(obs_history))
+
+    def value(self, obs_history: np.ndarray) -> np.ndarray:
+        """V(h) as float32 [B] (for bootstrapping cut segments)."""
+        with torch.inference_mode():
+            return self.model.value(self._prepare(obs_history)).numpy()
+
+    def act(self, obs_history: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        with torch.inference_mode():
+            logits, value = self.model(self._prepare(obs_history))
+            logp_all = torch.log_softmax(logits, dim=-1).numpy()
+        if self.deterministic:
+            actions = logp_all.argmax(axis=1)
+        else:
+            cdf = np.cumsum(np.exp(logp_all.astype(np.float64)), axis=1)
+            u = rng.random(len(cdf))[:, None] * cdf[:, -1:]
+            actions = np.minimum((u >= cdf).sum(axis=1), self.spec.n_actions - 1)
+        actions = actions.astype(np.int64)
+        logp = logp_all[np.arange(len(actions)), actions].astype(np.float32)
+        return actions, logp, value.numpy().astype(np.float32)
+
+
+__all__ = ["PPOLearner", "TorchPolicy", "scheduled_lr", "weights_to_model"]

@@ -1,0 +1,217 @@
+"""PPOLearner and TorchPolicy on tiny synthetic problems."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from configs.schema import LearnerConfig
+from learners.model import ActorCritic, PolicySpec, num_actions
+from learners.ppo import PPOLearner, TorchPolicy, scheduled_lr
+from learners.storage import TrajectoryBatch, compute_gae
+
+SPEC = PolicySpec(obs_shape=(2, 3), n_actions=3, hidden=(16, 16))
+CFG = LearnerConfig(lr=3e-3, lr_schedule="constant", hidden=(16, 16), epochs=4, minibatches=2, entropy_coef=0.0)
+
+
+def bandit_batch(policy: TorchPolicy, rng: np.random.Generator, n: int = 64) -> TrajectoryBatch:
+    """Contextual bandit: the best of 3 actions is 0 or 1 depending on the sign of the newest obs' feature 0;
+    reward 1 for the best action, else 0. One-step episodes. Features are offset and scaled so that the
+    observation normaliser matters."""
+    obs = (rng.normal(size=(n, *SPEC.obs_shape)) * 3.0 + 5.0).astype(np.float32)
+    best = (obs[:, -1, 0] > 5.0).astype(np.int64)
+    actions, logp, values = policy.act(obs, rng)
+    return TrajectoryBatch(obs=obs, actions=actions, logp=logp, values=values,
+                           rewards=(actions == best).astype(np.float32), dones=np.ones(n, bool),
+                           truncated=np.zeros(n, bool), segment_ends=np.ones(n, bool),
+                           bootstrap_values=np.zeros(n, np.float32))
+
+
+def greedy_reward(policy: TorchPolicy, rng: np.random.Generator, n: int = 512) -> float:
+    obs = (rng.normal(size=(n, *SPEC.obs_shape)) * 3.0 + 5.0).astype(np.float32)
+    best = (obs[:, -1, 0] > 5.0).astype(np.int64)
+    return float((policy.probs(obs).argmax(axis=1) == best).mean())
+
+
+def train(learner: PPOLearner, updates: int, seed: int) -> list[dict[str, float]]:
+    rng = np.random.default_rng(seed)
+    policy = TorchPolicy(SPEC, learner.weights())
+    history = []
+    for _ in range(updates):
+        policy.load(learner.weights())
+        history.append(learner.update(bandit_batch(policy, rng)))
+    return history
+
+
+def test_ppo_learns_contextual_bandit():
+    torch.set_num_threads(1)
+    learner = PPOLearner(SPEC, CFG, total_updates=30, seed=0)
+    before = greedy_reward(TorchPolicy(SPEC, learner.weights()), np.random.default_rng(1))
+    history = train(learner, 30, seed=0)
+    policy = TorchPolicy(SPEC, learner.weights())
+    after = greedy_reward(policy, np.random.default_rng(1))
+    assert before < 0.7
+    assert after > 0.9
+    assert np.mean([m["mean_reward"] for m in history[-5:]]) > 0.8     # the sampling policy improved too
+    assert history[-1]["entropy"] < 0.5 * history[0]["entropy"]
+    assert learner.version == 30 and policy.version == 30
+
+
+def test_same_seed_identical_params_different_seed_not():
+    a, b, c = (PPOLearner(SPEC, CFG, total_updates=4, seed=s) for s in (7, 7, 8))
+    rng_batches = np.random.default_rng(3)
+    behaviour = TorchPolicy(SPEC, a.weights())
+    batches = [bandit_batch(behaviour, rng_batches) for _ in range(3)]
+    for batch in batches:
+        ma, mb = a.update(batch), b.update(batch)
+        c.update(batch)
+        assert ma == mb
+    for (name, pa), pb in zip(a.model.state_dict().items(), b.model.state_dict().values(), strict=True):
+        assert torch.equal(pa, pb), name
+    assert not all(torch.equal(pa, pc) for pa, pc in zip(a.model.parameters(), c.model.parameters(), strict=True))
+
+
+def test_metrics_sane_and_on_policy_ratio_is_one():
+    cfg = dataclasses.replace(CFG, epochs=1, minibatches=1)
+    learner = PPOLearner(SPEC, cfg, total_updates=10, seed=0)
+    batch = bandit_batch(TorchPolicy(SPEC, learner.weights()), np.random.default_rng(0))
+    m = learner.update(batch)
+    for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "lr", "grad_norm"):
+        assert key in m and np.isfinite(m[key]), key
+    # One epoch, one minibatch, on-policy data: the importance ratio is exactly 1 before the only step.
+    assert m["clip_frac"] == 0.0
+    assert abs(m["approx_kl"]) < 1e-6
+    assert m["entropy"] == pytest.approx(np.log(3), abs=1e-3)   # near-uniform initial policy
+    assert m["grad_norm"] > 0
+
+
+def test_clip_fraction_rises_with_aggressive_updates():
+    cfg = dataclasses.replace(CFG, lr=0.05, epochs=8, minibatches=1, clip=0.1)
+    learner = PPOLearner(SPEC, cfg, total_updates=10, seed=0)
+    m = learner.update(bandit_batch(TorchPolicy(SPEC, learner.weights()), np.random.default_rng(0)))
+    assert 0.0 < m["clip_frac"] <= 1.0
+    assert m["approx_kl"] > 0.0
+
+
+def test_grad_norm_metric_is_the_pre_clip_norm():
+    cfg = dataclasses.replace(CFG, epochs=1, minibatches=1, max_grad_norm=1e-3, value_clip=0.0)
+    learner = PPOLearner(SPEC, cfg, total_updates=10, seed=0)
+    batch = bandit_batch(TorchPolicy(SPEC, learner.weights()), np.random.default_rng(0))
+    reference = PPOLearner(SPEC, cfg, total_updates=10, seed=0)
+    m = learner.update(batch)
+    # Recompute the same loss on the untouched twin and take its gradient norm by hand.
+    adv, ret = compute_gae(batch, cfg.gamma, cfg.gae_lambda)
+    adv_t = torch.from_numpy(adv)
+    adv_t = (adv_t - adv_t.mean()) / (adv_t.std() + 1e-8)
+    obs = torch.from_numpy(batch.obs)   # the normaliser is still the identity before the first update
+    logp, entropy, value = reference.model.evaluate(obs, torch.from_numpy(batch.actions))
+    ratio = (logp - torch.from_numpy(batch.logp)).exp()
+    pg = torch.max(-adv_t * ratio, -adv_t * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
+    vl = 0.5 * (value - torch.from_numpy(ret)).pow(2).mean()
+    (pg + cfg.value_coef * vl - cfg.entropy_coef * entropy.mean()).backward()
+    norm = torch.sqrt(sum(p.grad.pow(2).sum() for p in reference.model.parameters()))
+    assert m["grad_norm"] == pytest.approx(float(norm), rel=1e-4)
+    assert m["grad_norm"] > cfg.max_grad_norm   # so clipping was active
+
+
+def test_linear_lr_schedule():
+    cfg = dataclasses.replace(CFG, lr=1e-3, lr_schedule="linear", epochs=1, minibatches=1)
+    learner = PPOLearner(SPEC, cfg, total_updates=4, seed=0)
+    lrs = [m["lr"] for m in train(learner, 4, seed=0)]
+    np.testing.assert_allclose(lrs, [1e-3, 7.5e-4, 5e-4, 2.5e-4])
+    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(2.5e-4)
+    assert scheduled_lr(cfg, 10, 4) == 0.0
+    assert scheduled_lr(CFG, 10, 4) == CFG.lr
+
+
+def test_weights_versioned_read_only_and_policy_matches_model():
+    learner = PPOLearner(SPEC, CFG, total_updates=5, seed=0)
+    w0 = learner.weights()
+    assert w0.version == 0
+    with pytest.raises(ValueError):
+        w0.tensors["model.actor.0.weight"][0, 0] = 1.0
+    train(learner, 2, seed=0)
+    w2 = learner.weights()
+    assert w2.version == 2
+    assert {"obs_norm.mean", "obs_norm.var", "obs_norm.count"} <= set(w2.tensors)
+    obs = np.random.default_rng(0).normal(size=(5, *SPEC.obs_shape)).astype(np.float32) * 3 + 5
+    policy = TorchPolicy(SPEC, w2)
+    with torch.no_grad():
+        logits, value = learner.model(torch.from_numpy(learner.normalizer.normalize(obs)))
+    np.testing.assert_allclose(policy.probs(obs), torch.softmax(logits, -1).numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(policy.value(obs), value.numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_no_obs_normalisation_ships_no_normaliser():
+    learner = PPOLearner(SPEC, dataclasses.replace(CFG, normalize_obs=False), total_updates=2, seed=0)
+    train(learner, 1, seed=0)
+    assert not any(k.startswith("obs_norm.") for k in learner.weights().tensors)
+    assert TorchPolicy(SPEC, learner.weights()).normalizer is None
+
+
+def test_torch_policy_sampling():
+    spec = PolicySpec(obs_shape=(1, 2), n_actions=4, hidden=(8,))
+    learner = PPOLearner(spec, CFG, total_updates=1, seed=0)
+    with torch.no_grad():   # give the policy a skewed distribution to sample from
+        learner.model.actor[-1].bias.copy_(torch.tensor([2.0, 0.0, -1.0, 1.0]))
+    policy = TorchPolicy(spec, learner.weights())
+    obs = np.zeros((20000, 1, 2), dtype=np.float32)
+    actions, logp, values = policy.act(obs, np.random.default_rng(0))
+    assert actions.dtype == np.int64 and logp.dtype == np.float32 and values.dtype == np.float32
+    assert actions.shape == logp.shape == values.shape == (20000,)
+    probs = policy.probs(obs[:1])[0]
+    np.testing.assert_allclose(np.bincount(actions, minlength=4) / len(actions), probs, atol=0.015)
+    np.testing.assert_allclose(logp, np.log(probs)[actions], rtol=1e-5)
+    again, _, _ = policy.act(obs[:100], np.random.default_rng(0))
+    np.testing.assert_array_equal(again, actions[:100])
+    greedy = TorchPolicy(spec, learner.weights(), deterministic=True)
+    assert set(greedy.act(obs[:10], np.random.default_rng(0))[0]) == {0}
+    with pytest.raises(ValueError, match="obs_history"):
+        policy.act(np.zeros((1, 2)), np.random.default_rng(0))
+
+
+def test_model_init_deterministic_and_action_sizes():
+    a, b = ActorCritic((2, 3), 3, (8,), seed=5), ActorCritic((2, 3), 3, (8,), seed=5)
+    assert all(torch.equal(x, y) for x, y in zip(a.parameters(), b.parameters(), strict=True))
+    assert num_actions("initiator", 2) == 2 and num_actions("responder", 2) == 3
+    with pytest.raises(ValueError):
+        num_actions("goalie", 2)  # type: ignore[arg-type]
+    assert PolicySpec.from_json(SPEC.to_json()) == SPEC
+    assert PolicySpec.for_role("responder", (8, 5), 2, (32,)) == PolicySpec((8, 5), 3, (32,))
+
+
+def test_update_rejects_bad_batches():
+    learner = PPOLearner(SPEC, CFG, total_updates=1, seed=0)
+    n = 4
+    ok = dict(actions=np.zeros(n, np.int64), logp=np.zeros(n), values=np.zeros(n), rewards=np.zeros(n),
+              dones=np.ones(n, bool), truncated=np.zeros(n, bool), segment_ends=np.ones(n, bool),
+              bootstrap_values=np.zeros(n))
+    with pytest.raises(ValueError, match="obs shape"):
+        learner.update(TrajectoryBatch(obs=np.zeros((n, 2, 4)), **ok))
+    ok["actions"] = np.full(n, 3)
+    with pytest.raises(ValueError, match="actions"):
+        learner.update(TrajectoryBatch(obs=np.zeros((n, 2, 3)), **ok))
+
+
+def test_observation_normaliser():
+    from learners.normalizer import RunningNormalizer
+    rng = np.random.default_rng(0)
+    x = rng.normal(loc=[1.0, -50.0, 3.0], scale=[2.0, 0.1, 5.0], size=(40, 4, 3))
+    norm = RunningNormalizer((3,))
+    np.testing.assert_array_equal(norm.normalize(x[:2]), x[:2].astype(np.float32))   # identity before data
+    for chunk in np.array_split(x, 7):
+        norm.update(chunk)
+    flat = x.reshape(-1, 3)
+    np.testing.assert_allclose(norm.mean, flat.mean(0), rtol=1e-10)
+    np.testing.assert_allclose(norm.var, flat.var(0), rtol=1e-10)
+    z = norm.normalize(x)
+    np.testing.assert_allclose(z.reshape(-1, 3).mean(0), 0.0, atol=1e-5)
+    assert np.abs(norm.normalize(np.full((1, 3), 1e6))).max() == norm.clip
+    twin = RunningNormalizer((3,))
+    twin.load_state_dict(norm.state_dict())
+    np.testing.assert_array_equal(twin.normalize(x), z)
+    with pytest.raises(ValueError):
+        norm.update(np.zeros((2, 4)))
