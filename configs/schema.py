@@ -190,13 +190,21 @@ class LearnerConfig:
     hidden: tuple[int, ...] = _f((64, 64), "MLP hidden sizes")
     normalize_obs: bool = _f(True, "running observation normalisation")
     normalize_adv: bool = _f(True, "per-batch advantage normalisation")
-    steps_per_iter: int = _f(256, "decision steps per role collected per learner iteration")
     estimator_hidden: tuple[int, ...] = _f((64, 64), "intent-estimator f_ω MLP hidden sizes")
     estimator_epochs: int = _f(30, "intent-estimator training epochs (supervised cross-entropy)")
     estimator_lr: float = _f(1e-3, "intent-estimator Adam learning rate")
     estimator_batch_size: int = _f(256, "intent-estimator minibatch size")
     estimator_val_fraction: float = _f(
         0.2, "fraction of the estimator data (whole episodes when grouped) held out for validation accuracy")
+    estimator_episodes: int = _f(
+        200, "nominal initiator episodes collected for the base estimator (python -m learners.estimator "
+        "without --data); episodes whose ball ends outside every aim region are dropped")
+    estimator_revision_prob: float = _f(
+        0.0, "per-decision probability that the nominal shooter re-draws its aim region before ball contact "
+        "(0: one region per episode)")
+    estimator_samples: Literal["pre_contact", "all"] = _f(
+        "pre_contact", "which decisions give estimator samples: pre_contact (decided before the first "
+        "foot-ball contact) or all (every decision until the episode ends)")
 
     def __post_init__(self) -> None:
         check(0 < self.lr < 1, "lr", "must be in (0, 1)")
@@ -208,13 +216,14 @@ class LearnerConfig:
         check(self.epochs >= 1, "epochs", "must be >= 1")
         check(self.minibatches >= 1, "minibatches", "must be >= 1")
         check(len(self.hidden) >= 1 and all(h > 0 for h in self.hidden), "hidden", "needs positive sizes")
-        check(self.steps_per_iter >= 8, "steps_per_iter", "must be >= 8")
         check(len(self.estimator_hidden) >= 1 and all(h > 0 for h in self.estimator_hidden), "estimator_hidden",
               "needs positive sizes")
         check(self.estimator_epochs >= 1, "estimator_epochs", "must be >= 1")
         check(0 < self.estimator_lr < 1, "estimator_lr", "must be in (0, 1)")
         check(self.estimator_batch_size >= 1, "estimator_batch_size", "must be >= 1")
         check(0 < self.estimator_val_fraction < 1, "estimator_val_fraction", "must be in (0, 1)")
+        check(self.estimator_episodes >= 2, "estimator_episodes", "must be >= 2 (train and validation episodes)")
+        check(0.0 <= self.estimator_revision_prob <= 1.0, "estimator_revision_prob", "must be in [0, 1]")
 
 
 # ----------------------------------------------------------------------------------------------- league
@@ -231,6 +240,9 @@ class LeagueConfig:
     replicator_lr: float = _f(0.1, "projected replicator dynamics step size")
     record_eval: int = _f(2, "evaluation episodes per snapshot to record as MCAP")
     checkpoint_every: int = _f(1, "write a checkpoint every N iterations")
+    episodes_per_iter: int = _f(16, "training episodes per role per iteration, split over the workers "
+                                "(each worker streams its share as one chunk of whole episodes)")
+    keep_checkpoints: int = _f(3, "complete checkpoints kept in checkpoints/")
 
     def __post_init__(self) -> None:
         check(self.iterations >= 1, "iterations", "must be >= 1")
@@ -239,6 +251,8 @@ class LeagueConfig:
         check(self.archive_every >= 1, "archive_every", "must be >= 1")
         check(self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1")
         check(self.record_eval >= 0, "record_eval", "must be >= 0")
+        check(self.episodes_per_iter >= 1, "episodes_per_iter", "must be >= 1")
+        check(self.keep_checkpoints >= 1, "keep_checkpoints", "must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -248,7 +262,6 @@ class WorkersConfig:
     num_workers: int = _f(1, "rollout workers")
     envs_per_worker: int = _f(1, "PenaltyEnv instances per worker")
     cpus_per_worker: float = _f(1.0, "Ray CPUs reserved per worker")
-    chunk_steps: int = _f(256, "decision steps per trajectory chunk message")
     ray_address: str = _f("auto", "Ray address: auto (connect if a cluster is up, else start local) or host:port")
     max_restarts: int = _f(3, "restarts allowed per worker before the run fails")
 
@@ -256,7 +269,6 @@ class WorkersConfig:
         check(self.num_workers >= 1, "num_workers", "must be >= 1")
         check(self.envs_per_worker >= 1, "envs_per_worker", "must be >= 1")
         check(self.cpus_per_worker > 0, "cpus_per_worker", "must be > 0")
-        check(self.chunk_steps >= 1, "chunk_steps", "must be >= 1")
         check(self.max_restarts >= 0, "max_restarts", "must be >= 0")
 
 
@@ -272,22 +284,73 @@ class LoggingConfig:
 # ----------------------------------------------------------------------------------------------- analysis
 @dataclass(frozen=True)
 class DicMapConfig:
-    """DIC-Map (Algorithm 1) settings."""
+    """DIC-Map (Algorithm 1) settings: nominal rollouts, the continuation probe, responder timing and coverage.
 
-    nominal_episodes: int = _f(40, "nominal initiator rollouts to branch from")
+    Leads are seconds before the nominal episode's first foot–ball contact; a negative lead is after contact.
+    Every lead is realised at the strategic decision grid (10 Hz by default): the nearest decision strictly
+    before contact for leads >= 0, the nearest one strictly after contact for leads < 0.
+    """
+
+    nominal_episodes: int = _f(40, "nominal initiator rollouts to branch from (fixed command, regions in turn)")
     branch_leads_s: tuple[float, ...] = _f(
-        (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05), "leads before nominal contact where snapshots are stored")
-    branches_per_target: int = _f(1, "branch rollouts per (snapshot, target)")
+        (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05),
+        "leads before nominal contact where snapshots are stored and branched (s, > 0)")
+    branches_per_target: int = _f(1, "branch rollouts per (snapshot, continuation); repeats r >= 1 add branch_qvel_noise")
+    branch_qvel_noise: float = _f(
+        0.0, "std (rad/s) of shooter joint-velocity noise added at the start of repeat branches r >= 1 (r = 0 is exact)")
+    feint_delays_s: tuple[float, ...] = _f(
+        (), "extra continuations in Π̂: switch to another region's centre first, then to y after each delay (s)")
     eta: float = _f(0.5, "η: reachability threshold")
-    probe_policy: Literal["defer", "hold"] = _f("defer", "fixed responder probe policy during branches")
-    num_probe_workers: int = _f(1, "probe workers (threads/processes)")
+    eta_range: tuple[float, float] = _f((0.3, 0.7), "η interval of the commitment-lead sensitivity (9 values)")
+    probe_policy: Literal["defer", "hold"] = _f(
+        "defer", "fixed responder probe policy in nominal and branch rollouts: defer, or hold its current command")
+    defer_leads_s: tuple[float, ...] = _f(
+        (0.4, 0.3, 0.2, 0.1, 0.0, -0.1, -0.2, -0.3, -0.4, -0.5, -0.6),
+        "leads where a deferring keeper switches to cover the true side (τ^d; negative: after contact)")
+    commit_lead_s: float = _f(0.0, "lead at which a committing keeper covers a region (p1 matched, p2 mismatched)")
+    react_delay_s: float = _f(0.1, "pC: the deferring keeper covers the true side this long after contact (s)")
+    follow_lead_s: float = _f(0.0, "lead at which the estimator-following keeper commits to its read Ŷ (Q, g)")
+    readability_folds: int = _f(5, "cross-validation folds (by episode) of the readability classifier")
+    readability_l2: float = _f(1.0, "L2 penalty of the readability logistic regression (standardised features)")
+    posterior_draws: int = _f(20000, "Monte Carlo draws of the Jeffreys coverage posterior (Fig. 6)")
+    channel_resolution: float = _f(0.05, "Fisher p at or above which g_y counts as equal (estimator-mediated)")
+    num_probe_workers: int = _f(2, "probe workers (threads, processes or Ray actors)")
+    probe_backend: Literal["serial", "thread", "process", "ray"] = _f(
+        "process", "how branch jobs fan out: serial (this process), thread, process (spawned) or ray (actors)")
+    jobs_per_batch: int = _f(8, "branch jobs sent to a worker per message")
+    kick: Literal["skill", "scripted"] = _f(
+        "skill", "skill: the shooter S-WBC kicks; scripted: a launch at scripted_contact_s toward the target "
+        "commanded scripted_commit_lead_s earlier (plumbing checks with env.skills.shooter: hold)")
+    scripted_contact_s: float = _f(1.0, "scripted kick: launch time (s), a whole number of decision periods")
+    scripted_commit_lead_s: float = _f(
+        0.3, "scripted kick: the launch follows the command in force this long before it (s)")
+    scripted_aim_z: float = _f(0.3, "scripted kick: height (m) at which the launch crosses the goal plane")
 
     def __post_init__(self) -> None:
-        check(self.nominal_episodes >= 1, "nominal_episodes", "must be >= 1")
+        check(self.nominal_episodes >= 2, "nominal_episodes", "must be >= 2")
         check(0 < self.eta < 1, "eta", "must be in (0, 1)")
+        check(len(self.branch_leads_s) >= 2, "branch_leads_s", "needs at least 2 leads")
         check(all(v > 0 for v in self.branch_leads_s), "branch_leads_s", "leads must be > 0")
+        check(len(set(self.branch_leads_s)) == len(self.branch_leads_s), "branch_leads_s", "leads must be distinct")
         check(self.branches_per_target >= 1, "branches_per_target", "must be >= 1")
+        check(self.branch_qvel_noise >= 0, "branch_qvel_noise", "must be >= 0")
+        check(all(d > 0 for d in self.feint_delays_s), "feint_delays_s", "delays must be > 0")
+        lo, hi = self.eta_range
+        check(0 < lo < hi < 1, "eta_range", f"needs 0 < lo < hi < 1, got {self.eta_range}")
+        check(len(self.defer_leads_s) >= 1, "defer_leads_s", "needs at least 1 lead")
+        check(len(set(self.defer_leads_s)) == len(self.defer_leads_s), "defer_leads_s", "leads must be distinct")
+        check(self.commit_lead_s >= 0, "commit_lead_s", "must be >= 0 (a commitment at or before contact)")
+        check(self.react_delay_s >= 0, "react_delay_s", "must be >= 0")
+        check(self.follow_lead_s >= 0, "follow_lead_s", "must be >= 0")
+        check(self.readability_folds >= 2, "readability_folds", "must be >= 2")
+        check(self.readability_l2 > 0, "readability_l2", "must be > 0")
+        check(self.posterior_draws >= 100, "posterior_draws", "must be >= 100")
+        check(0 < self.channel_resolution < 1, "channel_resolution", "must be in (0, 1)")
         check(self.num_probe_workers >= 1, "num_probe_workers", "must be >= 1")
+        check(self.jobs_per_batch >= 1, "jobs_per_batch", "must be >= 1")
+        check(self.scripted_contact_s > 0, "scripted_contact_s", "must be > 0")
+        check(self.scripted_commit_lead_s >= 0, "scripted_commit_lead_s", "must be >= 0")
+        check(0 < self.scripted_aim_z < 3, "scripted_aim_z", "must be in (0, 3) m")
 
 
 # ----------------------------------------------------------------------------------------------- run

@@ -203,14 +203,22 @@ class PSROLoop:
     def update_empirical_game(self) -> int:
         """Evaluate every unplayed payoff cell for ``eval_episodes`` episodes; return how many were played."""
         missing = self.pool.payoffs.missing_cells()
-        for i, j in missing:
-            result = self.evaluator.evaluate(i, j, self.config.eval_episodes)
+        n_eval = self.config.eval_episodes
+        batched = getattr(self.evaluator, "evaluate_many", None)
+        if callable(batched):
+            results = list(batched(missing, n_eval))     # evaluators that fan cells out over workers
+        else:
+            results = [self.evaluator.evaluate(i, j, n_eval) for i, j in missing]
+        played = 0
+        for (i, j), result in zip(missing, results, strict=True):
             try:
                 saved, n = (int(v) for v in result)
             except (TypeError, ValueError):
                 raise TypeError(f"MatchEvaluator.evaluate({i}, {j}) must return (saves, n), got {result!r}") from None
-            self.pool.record_match(i, j, saved, n)
-        return len(missing)
+            if n > 0:                                    # n = 0: lost with a worker; retried next iteration
+                self.pool.record_match(i, j, saved, n)
+                played += 1
+        return played
 
     def solve_meta_game(self) -> MetaStrategy:
         """Solve the empirical game with the configured meta-solver; store and return the meta-strategy."""

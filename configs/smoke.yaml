@@ -1,0 +1,23 @@
+# Smoke test: a tiny but real league (<= 3 min on 2 cores), used by the test suite.
+seed: 0
+env:
+  timing:
+    max_episode_s: 3.0
+    history_len: 4
+learner:
+  hidden: [32, 32]
+  epochs: 2
+  minibatches: 2
+league:
+  iterations: 3
+  snapshot_every: 1
+  archive_every: 2
+  eval_episodes: 2
+  episodes_per_iter: 4
+  record_eval: 1
+workers:
+  num_workers: 1
+  envs_per_worker: 2
+logging:
+  wandb: disabled
+  progress_every_s: 0.0

@@ -1,0 +1,368 @@
+"""Train a league: ``python -m league.run --config FILE [--local] [--run-dir DIR] [--resume DIR] [key=value ...]``.
+
+Without ``--local`` it connects to a running Ray cluster (``ray start --head`` first) or starts a local Ray
+instance, and runs the rollout workers as Ray actors; with ``--local`` everything runs in this process. Both
+paths drive the same classes. The loop, top to bottom:
+
+1. load the config (strict; overrides as dotted ``key=value``), open or resume the run directory;
+2. build the worker group, the pool, both PPO learners (the PSRO oracles) and the evaluator;
+3. iteration 0 puts the initial policies in the pool and plays their payoff cell;
+4. each iteration: train the oracles against the meta-strategy, update the empirical game (play the new
+   payoff cells), solve the meta-game; log a metrics line, a progress line, and write a checkpoint;
+5. write ``summary.json`` and the training-dynamics figure.
+
+Run directory: ``config.yaml``, ``metrics.jsonl``, ``summary.json``, ``pool/``, ``checkpoints/``,
+``recordings/*.mcap``, ``figures/*.png``, ``wandb/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from actors.env import INIT_FRAME_DIM, RESP_FRAME_BASE_DIM
+from actors.rollout import ROLES
+from configs.loader import ConfigError, dump, exit_on_config_error, load, to_dict
+from configs.schema import RunConfig
+from league.checkpoint import (
+    CheckpointError,
+    atomic_write_bytes,
+    atomic_write_json,
+    latest_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from league.payoff import PayoffTable
+from league.pool import ARCHIVE_FILE, PAYOFFS_FILE, LocalPolicyPool, PoolError, member_key
+from league.psro import IterationStats, PSROLoop
+from league.trainer import Counters, LeagueEvaluator, LeagueTrainer
+from league.workers import WorkerFailure, connect_ray, make_worker_group
+from learners.io import WeightsFileError, load_learner_state, save_learner_state
+from learners.model import PolicySpec
+
+
+class RunError(RuntimeError):
+    """A problem with the run directory or a checkpoint: one line, exit 2."""
+
+
+# ----------------------------------------------------------------------------------------------- setup
+def policy_specs(cfg: RunConfig) -> dict[str, PolicySpec]:
+    """Observation/action layout of both roles for ``cfg`` (no MuJoCo needed)."""
+    h, k = cfg.env.timing.history_len, cfg.env.pitch.num_regions
+    resp_dim = RESP_FRAME_BASE_DIM + (k if cfg.env.estimator else 0)
+    shapes = {"initiator": (h, INIT_FRAME_DIM), "responder": (h, resp_dim)}
+    return {role: PolicySpec.for_role(role, shapes[role], k, cfg.learner.hidden) for role in ROLES}
+
+
+def new_run_dir(path: str | None) -> Path:
+    run_dir = Path(path) if path else Path("runs") / time.strftime("league-%Y%m%d-%H%M%S")
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise RunError(f"run directory {run_dir} already holds a run; use --resume {run_dir} or another --run-dir")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return run_dir
+
+
+def check_estimator(cfg: RunConfig) -> None:
+    path = cfg.env.estimator
+    if path and not (Path(path) / "estimator.json").is_file():
+        raise ConfigError("env.estimator", f"no trained estimator in {path!r}; train one with "
+                          f"`python -m learners.estimator --config FILE --out {path}`", "<run>")
+
+
+# ----------------------------------------------------------------------------------------------- checkpoints
+@dataclass
+class League:
+    """Everything the loop needs, built once."""
+
+    cfg: RunConfig
+    run_dir: Path
+    pool: LocalPolicyPool
+    trainer: LeagueTrainer
+    loop: PSROLoop
+    counters: Counters
+    metrics_lines: int = 0
+
+
+def _learner_bytes(state: dict[str, Any]) -> bytes:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "state.safetensors"
+        save_learner_state(path, state)
+        return path.read_bytes()
+
+
+def write_checkpoint(lg: League) -> Path:
+    pool_dir = lg.pool.root
+    files = {f"learner-{role}.safetensors": _learner_bytes(lg.trainer.learners[role].state_dict()) for role in ROLES}
+    files["psro.json"] = json.dumps(lg.loop.state_dict()).encode()
+    files[PAYOFFS_FILE] = (pool_dir / PAYOFFS_FILE).read_bytes()
+    if (pool_dir / ARCHIVE_FILE).exists():
+        files[ARCHIVE_FILE] = (pool_dir / ARCHIVE_FILE).read_bytes()
+    files["run.json"] = json.dumps({
+        "iteration": lg.loop.iteration, "counters": lg.counters.to_dict(), "metrics_lines": lg.metrics_lines,
+        "pool_size": {role: lg.pool.size(role) for role in ROLES},
+    }).encode()
+    return save_checkpoint(lg.run_dir, lg.loop.iteration, files, keep_last=lg.cfg.league.keep_checkpoints)
+
+
+def read_checkpoint(run_dir: Path) -> tuple[Path, dict[str, bytes], dict[str, Any]]:
+    if not (run_dir / "config.yaml").is_file():
+        raise RunError(f"--resume {run_dir}: not a run directory (no config.yaml)")
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt is None:
+        raise RunError(f"--resume {run_dir}: no complete checkpoint in {run_dir / 'checkpoints'}")
+    files = load_checkpoint(ckpt)
+    skipped = [p.name for p in sorted((run_dir / "checkpoints").iterdir()) if p.name > ckpt.name]
+    if skipped:
+        print(f"[league] skipping incomplete or corrupt checkpoints: {', '.join(skipped)}", flush=True)
+    try:
+        info = json.loads(files["run.json"])
+        for name in ("psro.json", PAYOFFS_FILE, *(f"learner-{r}.safetensors" for r in ROLES)):
+            files[name]  # noqa: B018 - presence check
+    except (KeyError, ValueError) as err:
+        raise RunError(f"checkpoint {ckpt} is incomplete or corrupt ({err})") from None
+    return ckpt, files, info
+
+
+def rewind_pool(pool_dir: Path, files: dict[str, bytes], info: dict[str, Any]) -> None:
+    """Make the pool directory match the checkpoint: drop members added after it, restore payoffs/archive."""
+    for role in ROLES:
+        keep = int(info["pool_size"][role])
+        for path in pool_dir.glob(f"{role}-*.json"):
+            stem = path.stem
+            if stem.startswith(f"{role}-") and stem[len(role) + 1:].isdigit() and int(stem[len(role) + 1:]) >= keep:
+                path.unlink()
+                (pool_dir / f"{stem}.safetensors").unlink(missing_ok=True)
+        for i in range(keep):
+            if not (pool_dir / f"{member_key(role, i)}.json").is_file():
+                raise RunError(f"pool member {member_key(role, i)} from the checkpoint is missing in {pool_dir}")
+    atomic_write_bytes(pool_dir / PAYOFFS_FILE, files[PAYOFFS_FILE])
+    if ARCHIVE_FILE in files:
+        atomic_write_bytes(pool_dir / ARCHIVE_FILE, files[ARCHIVE_FILE])
+    else:
+        (pool_dir / ARCHIVE_FILE).unlink(missing_ok=True)
+
+
+def truncate_lines(path: Path, n: int) -> None:
+    lines = path.read_text().splitlines(keepends=True) if path.exists() else []
+    atomic_write_bytes(path, "".join(lines[:n]).encode())
+
+
+def restore(lg: League, files: dict[str, bytes], info: dict[str, Any]) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        for role in ROLES:
+            p = Path(tmp) / f"{role}.safetensors"
+            p.write_bytes(files[f"learner-{role}.safetensors"])
+            try:
+                lg.trainer.learners[role].load_state_dict(load_learner_state(p))
+            except (WeightsFileError, KeyError, ValueError) as err:
+                raise RunError(f"checkpoint learner state for {role} is unusable: {err}") from None
+    c = info["counters"]
+    lg.counters.env_steps, lg.counters.episodes = int(c["env_steps"]), int(c["episodes"])
+    lg.counters.lost_episodes, lg.counters.eval_episodes = int(c["lost_episodes"]), int(c["eval_episodes"])
+    lg.metrics_lines = int(info["metrics_lines"])
+    truncate_lines(lg.run_dir / "metrics.jsonl", lg.metrics_lines)
+    lg.loop.load_state_dict(json.loads(files["psro.json"]))
+
+
+# ----------------------------------------------------------------------------------------------- logging
+def _num(v: Any) -> Any:
+    if isinstance(v, (float, np.floating)):
+        return None if not math.isfinite(float(v)) else float(v)
+    return v
+
+
+def metrics_line(lg: League, stats: IterationStats, wall: float, it_wall: float) -> dict[str, Any]:
+    rep = lg.trainer.report
+    line: dict[str, Any] = {
+        "iteration": stats.iteration, "wall_s": round(wall, 3), "iteration_s": round(it_wall, 3),
+        "env_steps": lg.counters.env_steps, "episodes": lg.counters.episodes,
+        "lost_episodes": lg.counters.lost_episodes,
+        "env_steps_per_s": _num(rep.env_steps / rep.collect_s if rep.collect_s > 0 else math.nan),
+        "live_save_rate": _num(rep.live_save_rate), "switches_per_episode": _num(rep.switches_per_episode),
+        "responder_action_std": _num(rep.responder_action_std),
+        "save_rate_vs_archive": _num(stats.responder_vs_archive),
+        "initiator_vs_archive": _num(stats.initiator_vs_archive),
+        "nashconv": _num(stats.nashconv), "meta_value": _num(stats.meta_value),
+        "pool_initiator": stats.num_initiators, "pool_responder": stats.num_responders,
+        "meta_initiator": [round(float(x), 4) for x in stats.meta_strategy.initiator],
+        "meta_responder": [round(float(x), 4) for x in stats.meta_strategy.responder],
+        "collect_s": round(rep.collect_s, 3), "update_s": round(rep.update_s, 3),
+    }
+    for role, metrics in rep.learner.items():
+        for k, v in metrics.items():
+            line[f"{role}/{k}"] = _num(v)
+    return line
+
+
+def progress(line: dict[str, Any], total: int) -> str:
+    def f(v: Any, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
+    return (f"[league] it {line['iteration']}/{total}  env steps {line['env_steps']:,} "
+            f"({f(line['env_steps_per_s'], ',.0f')}/s)  save rate {f(line['live_save_rate'], '.2f')}  "
+            f"vs archive {f(line['save_rate_vs_archive'], '.2f')}  pool {line['pool_initiator']}/"
+            f"{line['pool_responder']}  nashconv {f(line['nashconv'], '.3f')}  lost {line['lost_episodes']}")
+
+
+class Wandb:
+    """wandb logging (offline by default, under the run directory); never fatal."""
+
+    def __init__(self, cfg: RunConfig, run_dir: Path) -> None:
+        self.run = None
+        if cfg.logging.wandb == "disabled":
+            return
+        try:
+            import wandb
+
+            self.run = wandb.init(project=cfg.logging.project, dir=str(run_dir), mode=cfg.logging.wandb,
+                                  config=to_dict(cfg), name=run_dir.name, resume="allow", id=run_dir.name,
+                                  settings=wandb.Settings(silent=True, console="off"))
+        except Exception as err:  # noqa: BLE001 - logging must not kill training
+            print(f"[league] wandb disabled: {type(err).__name__}: {err}", file=sys.stderr)
+
+    def log(self, line: dict[str, Any]) -> None:
+        if self.run is not None:
+            self.run.log({k: v for k, v in line.items() if isinstance(v, (int, float))}, step=line["iteration"])
+
+    def finish(self) -> None:
+        if self.run is not None:
+            self.run.finish()
+
+
+def summary(lg: League, wall: float, mode: str) -> dict[str, Any]:
+    table: PayoffTable = lg.pool.payoffs
+    meta = lg.loop.meta_strategy
+    last = lg.loop.history[-1] if lg.loop.history else None
+    rates = table.rates()
+    return {
+        "iterations": lg.loop.iteration, "env_steps": lg.counters.env_steps, "episodes": lg.counters.episodes,
+        "eval_episodes": lg.counters.eval_episodes, "lost_episodes": lg.counters.lost_episodes,
+        "pool_size": {role: lg.pool.size(role) for role in ROLES},
+        "payoff": {"save_rate": [[_num(v) for v in row] for row in rates], "saves": table.saves().tolist(),
+                   "episodes": table.episodes().tolist()},
+        "meta_strategy": meta.to_dict(), "nashconv": _num(lg.loop.nashconv),
+        "save_rate_vs_archive": _num(last.responder_vs_archive) if last else None,
+        "wall_s": round(wall, 2), "mode": mode,
+    }
+
+
+# ----------------------------------------------------------------------------------------------- main
+def build(cfg: RunConfig, run_dir: Path, local: bool) -> tuple[League, Any]:
+    group = make_worker_group(cfg, local=local, run_dir=run_dir)
+    pool = LocalPolicyPool(run_dir / "pool")
+    counters = Counters()
+    trainer = LeagueTrainer(cfg, policy_specs(cfg), pool, group, counters)
+    evaluator = LeagueEvaluator(cfg, trainer, counters, recordings=run_dir / "recordings")
+    loop = PSROLoop(cfg.league, pool, trainer, evaluator)
+    return League(cfg, run_dir, pool, trainer, loop, counters), group
+
+
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m league.run", description="Train a PSRO league of penalty policies.")
+    ap.add_argument("--config", help="run config YAML (e.g. configs/default.yaml)")
+    ap.add_argument("--local", action="store_true", help="run everything in this process (no Ray)")
+    ap.add_argument("--run-dir", help="new run directory (default runs/league-<time>)")
+    ap.add_argument("--resume", help="continue the run in this directory from its last complete checkpoint")
+    ap.add_argument("--stop-after", type=int, default=None, help="stop after this iteration (split runs)")
+    ap.add_argument("overrides", nargs="*", help="dotted.key=value config overrides")
+    args = ap.parse_args(argv)
+    if args.resume and (args.config or args.run_dir):
+        ap.error("--resume takes the config and run directory of the run it continues")
+    if not args.resume and not args.config:
+        ap.error("--config is required (or --resume DIR)")
+    return args
+
+
+def run(args: argparse.Namespace) -> int:
+    t_start = time.perf_counter()
+    if args.resume:
+        run_dir = Path(args.resume)
+        ckpt, files, info = read_checkpoint(run_dir)
+        cfg = load(RunConfig, run_dir / "config.yaml", args.overrides)
+    else:
+        cfg = load(RunConfig, args.config, args.overrides)
+    check_estimator(cfg)
+    mode = "local" if args.local else connect_ray(cfg)
+    if not args.resume:
+        run_dir = new_run_dir(args.run_dir)
+        dump(cfg, run_dir / "config.yaml")
+    print(f"[league] run dir {run_dir}  ({mode})", flush=True)
+    lg, group = build(cfg, run_dir, args.local)
+    wb = Wandb(cfg, run_dir)
+    try:
+        if args.resume:
+            rewind_pool(lg.pool.root, files, info)
+            lg.pool.refresh()
+            restore(lg, files, info)
+            print(f"[league] resumed from {ckpt.name} (iteration {lg.loop.iteration})", flush=True)
+        else:
+            lg.loop.initialize()
+            write_checkpoint(lg)
+        total = cfg.league.iterations
+        stop = min(total, args.stop_after) if args.stop_after is not None else total
+        while lg.loop.iteration < stop:
+            t_it = time.perf_counter()
+            stats = lg.loop.step()
+            line = metrics_line(lg, stats, time.perf_counter() - t_start, time.perf_counter() - t_it)
+            with open(run_dir / "metrics.jsonl", "a") as fh:
+                fh.write(json.dumps(line) + "\n")
+            lg.metrics_lines += 1
+            wb.log(line)
+            print(progress(line, total), flush=True)
+            if stats.iteration % cfg.league.checkpoint_every == 0 or stats.iteration == stop:
+                write_checkpoint(lg)
+        out = summary(lg, time.perf_counter() - t_start, "local" if args.local else "ray")
+        atomic_write_json(run_dir / "summary.json", out)
+        figure(run_dir)
+        print(f"[league] done: {out['iterations']} iterations, {out['episodes']} episodes, "
+              f"pool {out['pool_size']['initiator']}/{out['pool_size']['responder']}, "
+              f"lost {out['lost_episodes']}, {out['wall_s']:.0f} s", flush=True)
+    finally:
+        wb.finish()
+        group.close()
+        if not args.local:
+            import ray
+
+            ray.shutdown()
+    return 0
+
+
+def figure(run_dir: Path) -> None:
+    lines = [json.loads(s) for s in (run_dir / "metrics.jsonl").read_text().splitlines() if s.strip()]
+    if not lines:
+        return
+    try:
+        from league.figures import training_dynamics_figure
+    except ImportError:
+        return
+    (run_dir / "figures").mkdir(exist_ok=True)
+    training_dynamics_figure(lines, run_dir / "figures" / "training_dynamics.png")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    # Skipped (partial or corrupt) checkpoints are reported by read_checkpoint, not as log noise.
+    logging.getLogger("league.checkpoint").setLevel(logging.ERROR)
+    with exit_on_config_error():
+        try:
+            return run(args)
+        except (RunError, CheckpointError, PoolError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        except WorkerFailure as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

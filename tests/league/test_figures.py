@@ -1,0 +1,73 @@
+"""The league training-dynamics figure renders from synthetic metrics, with gaps and missing keys."""
+
+import json
+import math
+import struct
+
+import numpy as np
+
+from league.figures import load_metrics, main, series, training_dynamics_figure
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def synthetic_metrics(n: int = 50, seed: int = 0) -> list[dict]:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for it in range(1, n + 1):
+        rows.append({
+            "iteration": it,
+            "live_save_rate": float(np.clip(0.35 + 0.2 * (1 - math.exp(-it / 15)) + rng.normal(0, 0.05), 0, 1)),
+            "switches_per_episode": float(1.5 * (1 - math.exp(-it / 20)) + abs(rng.normal(0, 0.1))),
+            "responder_action_std": 0.2 + 0.8 * math.exp(-it / 30),
+            "save_rate_vs_archive": 0.4 + 0.004 * it if it % 10 == 0 else None,
+            "initiator/entropy": 0.69 * math.exp(-it / 50),
+            "responder/entropy": 1.09 * math.exp(-it / 40),
+            "nashconv": 2 * math.exp(-it / 25) if it % 5 == 0 else None,
+            "pool_initiator": 1 + it // 5,
+            "pool_responder": 1 + it // 5,
+        })
+    rows[6]["live_save_rate"] = None
+    rows[7]["switches_per_episode"] = float("nan")
+    del rows[8]["responder_action_std"]
+    return rows
+
+
+def png_size(path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC and data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_full_figure(tmp_path):
+    out = training_dynamics_figure(synthetic_metrics(), tmp_path / "figures" / "dyn.png")
+    assert out == tmp_path / "figures" / "dyn.png" and out.is_file()
+    w, h = png_size(out)
+    assert 1000 < w < 3000 and 500 < h < 2000 and w > h          # 3 x 2 panels
+    assert out.stat().st_size > 30_000
+    assert [p.name for p in out.parent.iterdir()] == ["dyn.png"]  # no temp file left
+
+
+def test_minimal_and_empty_metrics(tmp_path):
+    only_some = [{"iteration": i, "live_save_rate": 0.5} for i in range(3)] + [{"live_save_rate": None}]
+    w, h = png_size(training_dynamics_figure(only_some, tmp_path / "min.png"))
+    assert w < 1500 and h > 500                                  # 2 x 2 panels
+    w_empty, _ = png_size(training_dynamics_figure([], tmp_path / "empty.png"))
+    assert w_empty == w
+
+
+def test_series_sorts_and_fills_gaps():
+    rows = [{"iteration": 3, "x": 1.0}, {"iteration": 1, "x": None}, {"iteration": 2, "x": True}, {"x": 4}]
+    x, y = series(rows, "x")
+    assert list(x) == [1, 2, 3, 4]
+    assert np.isnan(y[0]) and np.isnan(y[1]) and list(y[2:]) == [1.0, 4.0]
+
+
+def test_cli_reads_metrics_jsonl(tmp_path, capsys):
+    lines = [json.dumps(r) for r in synthetic_metrics(12)]
+    (tmp_path / "metrics.jsonl").write_text("\n".join(lines) + '\n{"iteration": 13, "live_sa')   # torn last line
+    assert len(load_metrics(tmp_path / "metrics.jsonl")) == 12
+    assert main([str(tmp_path)]) == 0
+    out = tmp_path / "figures" / "training_dynamics.png"
+    assert capsys.readouterr().out.strip() == str(out)
+    assert png_size(out)[0] > 1000

@@ -1,0 +1,118 @@
+"""league.run end to end on tiny configs: run directory, split-run equivalence, bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import safetensors.numpy
+
+from league.checkpoint import latest_checkpoint, load_checkpoint
+
+FAST = ["env.skills.shooter=hold", "env.skills.keeper=hold", "env.timing.max_episode_s=1.0",
+        "league.record_eval=0"]
+
+
+def run(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "league.run", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_local_run_writes_the_run_directory(tmp_path):
+    d = tmp_path / "run"
+    proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(d), *FAST)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("config.yaml", "metrics.jsonl", "summary.json", "pool", "checkpoints"):
+        assert (d / name).exists(), name
+    summary = json.loads((d / "summary.json").read_text())
+    for key in ("iterations", "env_steps", "episodes", "lost_episodes", "pool_size", "payoff",
+                "meta_strategy", "nashconv", "save_rate_vs_archive"):
+        assert key in summary
+    assert summary["iterations"] == 3 and summary["lost_episodes"] == 0
+    assert summary["pool_size"] == {"initiator": 4, "responder": 4}
+    lines = (d / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(s)["iteration"] for s in lines] == [1, 2, 3]
+    assert "[league] it 3/3" in proc.stdout
+
+
+def _final_state(d: Path) -> dict[str, np.ndarray]:
+    files = load_checkpoint(latest_checkpoint(d))
+    out = {}
+    for role in ("initiator", "responder"):
+        for k, v in safetensors.numpy.load(files[f"learner-{role}.safetensors"]).items():
+            out[f"{role}/{k}"] = v
+    for p in sorted((d / "pool").glob("*.safetensors")):
+        for k, v in safetensors.numpy.load(p.read_bytes()).items():
+            out[f"pool/{p.stem}/{k}"] = v
+    return out
+
+
+def test_split_run_is_bitwise_identical(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(a), *FAST).returncode == 0
+    p1 = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(b), "--stop-after", "1", *FAST)
+    assert p1.returncode == 0, p1.stderr
+    p2 = run("--resume", str(b), "--local")
+    assert p2.returncode == 0, p2.stderr
+    sa, sb = _final_state(a), _final_state(b)
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        assert np.array_equal(sa[k], sb[k]), k
+    pa = json.loads((a / "pool" / "payoffs.json").read_text())
+    pb = json.loads((b / "pool" / "payoffs.json").read_text())
+    assert pa == pb
+    la = [json.loads(s) for s in (a / "metrics.jsonl").read_text().splitlines()]
+    lb = [json.loads(s) for s in (b / "metrics.jsonl").read_text().splitlines()]
+    assert [x["iteration"] for x in lb] == [1, 2, 3]
+    assert [x["initiator/policy_loss"] for x in la] == [x["initiator/policy_loss"] for x in lb]
+
+
+def test_unknown_key_exits_2(tmp_path):
+    proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(tmp_path / "r"), "league.bogus=1")
+    assert proc.returncode == 2
+    assert "league.bogus" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
+
+
+def test_unanswering_ray_address_exits_2(tmp_path):
+    proc = run("--config", "configs/smoke.yaml", "--run-dir", str(tmp_path / "r"),
+               "workers.ray_address=127.0.0.1:1", *FAST, timeout=60)
+    assert proc.returncode == 2
+    assert "workers.ray_address" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_existing_run_dir_is_not_overwritten(tmp_path):
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "precious.txt").write_text("keep")
+    proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(d), *FAST)
+    assert proc.returncode == 2 and "already holds a run" in proc.stderr
+    assert sorted(p.name for p in d.iterdir()) == ["precious.txt"]
+
+
+@pytest.mark.parametrize("damage", ["corrupt", "partial", "none"])
+def test_bad_checkpoint_on_resume_exits_2(tmp_path, damage):
+    d = tmp_path / "r"
+    assert run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(d), "--stop-after", "1",
+               *FAST).returncode == 0
+    ckpts = sorted((d / "checkpoints").iterdir())
+    if damage == "corrupt":
+        for c in ckpts:
+            f = c / "psro.json"
+            f.write_bytes(f.read_bytes()[:-5] + b"xxxxx")
+    elif damage == "partial":
+        for c in ckpts:
+            (c / "MANIFEST.json").unlink()
+    else:
+        for c in ckpts:
+            for f in c.iterdir():
+                f.unlink()
+            c.rmdir()
+    before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
+    proc = run("--resume", str(d), "--local")
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    after = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
+    assert before == after
