@@ -17,6 +17,7 @@ it was running are reported as :class:`Lost`, and the learner goes on with the c
 
 from __future__ import annotations
 
+import os
 import socket
 import sys
 from abc import ABC, abstractmethod
@@ -157,11 +158,18 @@ def _answers(address: str, timeout: float = 3.0) -> bool:
         return False
 
 
+def _use_cluster_token() -> None:
+    """`ray start` enables token auth and writes ~/.ray/auth_token; make this driver present it too."""
+    if "RAY_AUTH_MODE" not in os.environ and (Path.home() / ".ray" / "auth_token").is_file():
+        os.environ["RAY_AUTH_MODE"] = "token"
+
+
 def connect_ray(cfg: RunConfig) -> str:
     """Connect to the configured Ray cluster (``auto``: a running one if any, else start a local one).
 
     Returns a one-line description. An explicit address that does not answer is a :class:`ConfigError`.
     """
+    _use_cluster_token()                     # must precede the first `import ray` (read at import)
     import ray
 
     address = cfg.workers.ray_address

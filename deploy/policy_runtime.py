@@ -1,0 +1,149 @@
+"""Numpy-only inference of a bundle's game policy (no torch on the robot).
+
+The network is read from the manifest's explicit layer list ``[[weight, bias, activation], ...]``, so the
+runtime does not depend on how the learner names its tensors: ``x ← act(x @ W.T + b)`` for each layer in
+order, the last layer's output being the logits of a Categorical over ``manifest.actions``. When the bundle
+carries ``obs_mean`` / ``obs_var`` the history is first normalised as in training:
+``clip((h − mean) / sqrt(var + eps), −clip, clip)``, with per-frame statistics broadcast over the history.
+
+Calling loop (the robot runner, 10 Hz)::
+
+    policy = MlpPolicy(load_bundle(path, pubkey))        # shapes checked once here
+    rng = np.random.default_rng(seed)
+    while running:
+        history = window.array()                         # [history_len, frame_dim], oldest first
+        decision = policy.act(history, greedy=True)      # or greedy=False, rng=rng to sample
+        send(decision.action)                            # decision.probs: π(· | h) as float64
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from deploy.bundle import NORM_MEAN, NORM_VAR, Bundle, BundleError, Manifest, check_tensors
+
+Activation = Callable[[np.ndarray], np.ndarray]
+
+
+def _elu(x: np.ndarray) -> np.ndarray:
+    return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+ACTIVATION_FNS: dict[str, Activation] = {
+    "identity": lambda x: x,
+    "tanh": np.tanh,
+    "relu": lambda x: np.maximum(x, 0),
+    "elu": _elu,
+    "sigmoid": _sigmoid,
+}
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One policy decision: the chosen action index and name, and π(· | h)."""
+
+    action: int
+    name: str
+    probs: np.ndarray
+
+
+class MlpPolicy:
+    """The actor MLP of a verified :class:`~deploy.bundle.Bundle`, evaluated in float32 with numpy."""
+
+    def __init__(self, bundle: Bundle) -> None:
+        self.manifest: Manifest = bundle.manifest
+        check_tensors(self.manifest, bundle.tensors)
+        self._layers: list[tuple[np.ndarray, np.ndarray | None, Activation]] = []
+        for layer in self.manifest.network.layers:
+            w = np.ascontiguousarray(bundle.tensors[layer.weight], dtype=np.float32)
+            b = None if layer.bias is None else np.ascontiguousarray(bundle.tensors[layer.bias], dtype=np.float32)
+            self._layers.append((w.T.copy(), b, ACTIVATION_FNS[layer.activation]))
+        obs = self.manifest.obs
+        self.history_len = obs.history_len
+        self.frame_dim = obs.frame_dim
+        self.actions = self.manifest.actions
+        self._mean: np.ndarray | None = None
+        self._scale: np.ndarray | None = None
+        if NORM_MEAN in bundle.tensors:
+            mean = np.asarray(bundle.tensors[NORM_MEAN], dtype=np.float64)
+            var = np.asarray(bundle.tensors[NORM_VAR], dtype=np.float64)
+            shape = (self.history_len, self.frame_dim)
+            self._mean = np.broadcast_to(mean.reshape(-1, self.frame_dim), shape).copy()
+            self._scale = np.broadcast_to(np.sqrt(var.reshape(-1, self.frame_dim) + obs.norm_eps), shape).copy()
+        self._clip = obs.norm_clip
+
+    @property
+    def n_actions(self) -> int:
+        """Size of the discrete action set."""
+        return len(self.actions)
+
+    def _batch(self, history: np.ndarray) -> tuple[np.ndarray, bool]:
+        h = np.asarray(history)
+        single = h.ndim == 2
+        if single:
+            h = h[None]
+        if h.ndim != 3 or h.shape[1:] != (self.history_len, self.frame_dim):
+            raise ValueError(f"policy expects history [{self.history_len}, {self.frame_dim}] "
+                             f"(or a batch of them), got {np.shape(history)}")
+        if not np.all(np.isfinite(h)):
+            raise ValueError("policy history has non-finite values")
+        return h, single
+
+    def normalize(self, history: np.ndarray) -> np.ndarray:
+        """The network input for ``history`` [H, D] or [B, H, D]: normalised (if the bundle says so), float32."""
+        h, single = self._batch(history)
+        if self._mean is not None and self._scale is not None:
+            h = np.clip((h.astype(np.float64) - self._mean) / self._scale, -self._clip, self._clip)
+        out = h.astype(np.float32)
+        return out[0] if single else out
+
+    def logits(self, history: np.ndarray) -> np.ndarray:
+        """Logits ``[n_actions]`` for one history ``[H, D]``, or ``[B, n_actions]`` for a batch ``[B, H, D]``."""
+        h, single = self._batch(history)
+        x = self.normalize(h).reshape(h.shape[0], -1)
+        for w_t, b, act in self._layers:
+            x = x @ w_t
+            if b is not None:
+                x = x + b
+            x = act(x)
+        return x[0] if single else x
+
+    def probs(self, history: np.ndarray) -> np.ndarray:
+        """π(· | h) in float64 (softmax of the logits), same leading shape as :meth:`logits`."""
+        z = self.logits(history).astype(np.float64)
+        z = z - z.max(axis=-1, keepdims=True)
+        e = np.exp(z)
+        return e / e.sum(axis=-1, keepdims=True)
+
+    def act(self, history: np.ndarray, *, greedy: bool = True, rng: np.random.Generator | None = None) -> Decision:
+        """Choose an action for one history: the most probable one, or a sample drawn with ``rng``."""
+        p = self.probs(history)
+        if p.ndim != 1:
+            raise ValueError("act takes one history [H, D]; use probs() for batches")
+        if greedy:
+            a = int(np.argmax(p))
+        else:
+            if rng is None:
+                raise ValueError("sampling (greedy=False) needs an rng")
+            a = int(rng.choice(p.shape[0], p=p))
+        return Decision(action=a, name=self.actions[a], probs=p)
+
+
+def policy_from_bundle(bundle: Bundle) -> MlpPolicy:
+    """Build the runtime for ``bundle`` (a :class:`BundleError` names what does not fit)."""
+    try:
+        return MlpPolicy(bundle)
+    except (KeyError, ValueError) as exc:
+        if isinstance(exc, BundleError):
+            raise
+        raise BundleError(f"bundle {bundle.path}: policy cannot be built ({exc})") from None
+
+
+__all__ = ["ACTIVATION_FNS", "Decision", "MlpPolicy", "policy_from_bundle"]

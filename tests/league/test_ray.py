@@ -1,0 +1,73 @@
+"""league.run on Ray: a worker killed mid-run is replaced and its episodes counted; a started cluster is used."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.slow
+FAST = ["env.skills.shooter=hold", "env.skills.keeper=hold", "env.timing.max_episode_s=1.0",
+        "league.record_eval=0"]
+RAY = str(Path(sys.executable).with_name("ray"))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_sigkill_of_a_worker_is_survived_and_counted(tmp_path):
+    d = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml", "--run-dir", str(d),
+         "league.iterations=6", "league.episodes_per_iter=8", *FAST],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    pid_file = d / "workers" / "worker-0.pid"
+    try:
+        deadline = time.time() + 180
+        while not (d / "metrics.jsonl").exists() or not (d / "metrics.jsonl").read_text().strip():
+            assert proc.poll() is None, proc.communicate()
+            assert time.time() < deadline
+            time.sleep(0.2)
+        victim = int(pid_file.read_text())
+        os.kill(victim, signal.SIGKILL)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "died" in err
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["iterations"] == 6
+    assert summary["lost_episodes"] > 0
+    assert int(pid_file.read_text()) != victim          # a fresh worker took over
+
+
+def test_connects_to_a_running_cluster(tmp_path):
+    port = _free_port()
+    env = {**os.environ, "RAY_ADDRESS": ""}
+    start = subprocess.run([RAY, "start", "--head", "--num-cpus", "2", "--node-ip-address", "127.0.0.1",
+                            f"--port={port}", "--include-dashboard=false", "--disable-usage-stats"],
+                           capture_output=True, text=True, timeout=120, env=env)
+    assert start.returncode == 0, start.stderr
+    try:
+        proc = subprocess.run([sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml",
+                               "--run-dir", str(tmp_path / "r"), "league.iterations=1",
+                               f"workers.ray_address=127.0.0.1:{port}", *FAST],
+                              capture_output=True, text=True, timeout=300, env=env)
+        assert proc.returncode == 0, proc.stderr
+        assert f"connected to 127.0.0.1:{port}" in proc.stdout
+        auto = subprocess.run([sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml",
+                               "--run-dir", str(tmp_path / "auto"), "league.iterations=1", *FAST],
+                              capture_output=True, text=True, timeout=300, env=env)
+        assert auto.returncode == 0, auto.stderr
+        assert "connected to the running cluster" in auto.stdout
+    finally:
+        subprocess.run([RAY, "stop", "--force"], capture_output=True, timeout=120)
