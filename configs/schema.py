@@ -81,7 +81,7 @@ class PitchConfig:
     keeper_x_offset: float = _f(0.35, "keeper start distance in front of the goal plane (m)")
     keeper_yaw: float = _f(math.pi, "keeper start heading (rad); pi faces the shooter")
     shooter_start: tuple[float, float, float] = _f(
-        (-1.2, 0.25, 0.0), "shooter start (x, y, yaw) behind the ball (m, m, rad)")
+        (-0.65, 0.2, 0.0), "shooter start (x, y, yaw) behind the ball (m, m, rad)")
 
     def __post_init__(self) -> None:
         check(self.num_regions >= 2, "num_regions", f"K must be >= 2, got {self.num_regions}")
@@ -288,7 +288,8 @@ class DicMapConfig:
 
     Leads are seconds before the nominal episode's first foot–ball contact; a negative lead is after contact.
     Every lead is realised at the strategic decision grid (10 Hz by default): the nearest decision strictly
-    before contact for leads >= 0, the nearest one strictly after contact for leads < 0.
+    before contact for leads >= 0, the nearest one strictly after contact for leads < 0, if it lies within
+    one decision period (so lead 0 is the last decision before contact).
     """
 
     nominal_episodes: int = _f(40, "nominal initiator rollouts to branch from (fixed command, regions in turn)")

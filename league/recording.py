@@ -15,7 +15,7 @@ topic              message
 ``/scene``         a ``foxglove.SceneUpdate`` (ball, bodies, and with a pitch the goal and the targets)
                    for Foxglove's 3D panel
 ``/episode``       the summary, once, at the last decision's time: ``outcome``, ``side``, ``seed``,
-                   ``initiator_id``, ``responder_id`` and any further JSON-able entries
+                   ``initiator_member``, ``responder_member`` and any further JSON-able entries
 =================  =============================================================================
 
 Non-finite floats (NaN, ±inf) become ``null``, since JSON has no spelling for them. Files are built in
@@ -28,8 +28,8 @@ Calling loop (the league's evaluation step)::
         stats = result.episodes[e]
         write_episode_mcap(run_dir / RECORDINGS_DIR / f"it{iteration:04d}-{init_id}v{resp_id}-{e}.mcap",
                            records, {"outcome": stats.outcome, "side": stats.side,
-                                     "seed": episode_seed(seed, e), "initiator_id": init_id,
-                                     "responder_id": resp_id}, pitch=cfg.env.pitch)
+                                     "seed": episode_seed(seed, e), "initiator_member": init_id,
+                                     "responder_member": resp_id}, pitch=cfg.env.pitch)
 
     records, summary = read_episode_mcap(path)      # plain dicts, e.g. for analysis or tests
 """
@@ -112,8 +112,8 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
         {"outcome": {"type": "string", "description": "goal, save, miss, fall or timeout"},
          "side": {"type": "integer", "description": "realized side Y: region 0..K-1, -1 centre, -2 outside"},
          "seed": {"type": ["integer", "null"]},
-         "initiator_id": {"type": ["integer", "null"], "description": "pool member id of the initiator"},
-         "responder_id": {"type": ["integer", "null"], "description": "pool member id of the responder"},
+         "initiator_member": {"type": ["integer", "null"], "description": "pool member id of the initiator"},
+         "responder_member": {"type": ["integer", "null"], "description": "pool member id of the responder"},
          "decisions": {"type": "integer", "description": "number of decision records in this file"}},
         SUMMARY_REQUIRED, additional=True)),
 }
@@ -249,7 +249,7 @@ def write_episode_mcap(path: str | Path, records: Sequence[DecisionRecord | Mapp
         records: the episode's decision log (``EpisodeState.log`` / ``EvalResult.recordings[i]``), or dicts
             with the same fields (what :func:`read_episode_mcap` returns), in decision order.
         summary: JSON-able mapping with at least ``outcome`` and ``side``; conventionally also ``seed``,
-            ``initiator_id`` and ``responder_id`` (pool member ids). ``decisions`` is filled in.
+            ``initiator_member`` and ``responder_member`` (pool member ids). ``decisions`` is filled in.
         pitch: when given, ``/scene`` also draws the goal, the aim regions and the commanded targets.
 
     Raises:

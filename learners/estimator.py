@@ -11,17 +11,20 @@ On disk (:meth:`EstimatorModel.save` / :meth:`EstimatorModel.load`) an estimator
 (obs shape, K, hidden sizes, accuracies, the tensor hash). Missing or corrupt files raise
 :class:`EstimatorLoadError`.
 
-CLI (the game layer supplies the data collection, so this module imports no simulator)::
+CLI (the game layer supplies the data collection, so the library part of this module imports no simulator)::
 
-    python -m learners.estimator --config FILE --out DIR --data DATA.npz [key=value ...]
+    python -m learners.estimator --config FILE --out DIR [--data DATA.npz] [--save-data DATA.npz] [key=value ...]
 
-``DATA.npz`` holds ``histories`` [N, H, D], ``labels`` [N] and optionally ``groups`` [N]. The league's entry
-point calls :func:`main` with ``collect=`` a callable that runs nominal rollouts instead of reading a file.
+``DATA.npz`` holds ``histories`` [N, H, D], ``labels`` [N] and optionally ``groups`` [N]. Without ``--data``
+the ``__main__`` entry wires in :func:`actors.estimator_data.collect_estimator_data` (imported lazily there,
+only when run as a program), which runs ``learner.estimator_episodes`` nominal rollouts; ``--save-data``
+keeps what was collected. Other entry points call :func:`main` with their own ``collect=``.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import sys
 from collections.abc import Callable, Sequence
@@ -240,6 +243,18 @@ def load_data(path: str | Path) -> EstimatorData:
         raise ValueError(f"{path}: cannot read estimator data ({err})") from None
 
 
+def save_data(path: str | Path, data: EstimatorData) -> Path:
+    """Write ``data`` as an ``.npz`` that :func:`load_data` reads back (atomically; no pickle)."""
+    arrays = {"histories": data.histories, "labels": data.labels}
+    if data.groups is not None:
+        arrays["groups"] = data.groups
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    out = Path(path)
+    atomic_write(out, buf.getvalue())
+    return out
+
+
 Collect = Callable[[RunConfig, int], EstimatorData]
 
 
@@ -254,6 +269,7 @@ def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> i
     parser.add_argument("--config", required=True, help="run config YAML (learner.estimator_* and env.pitch used)")
     parser.add_argument("--out", required=True, help="output directory for estimator.safetensors/.json")
     parser.add_argument("--data", help="npz with histories/labels[/groups]; default: collect from the env")
+    parser.add_argument("--save-data", help="also write the collected (or read) data to this npz")
     parser.add_argument("overrides", nargs="*", help="dotted key=value config overrides")
     args = parser.parse_args(argv)
     with loader.exit_on_config_error():
@@ -265,10 +281,16 @@ def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> i
             print(f"error: {err}", file=sys.stderr)
             return 2
     elif collect is not None:
-        data = collect(cfg, cfg.seed)
+        try:
+            data = collect(cfg, cfg.seed)
+        except ValueError as err:
+            print(f"error: estimator data collection failed: {err}", file=sys.stderr)
+            return 1
     else:
         print("error: no --data given and no data collector wired into this entry point", file=sys.stderr)
         return 2
+    if args.save_data is not None:
+        save_data(args.save_data, data)
     model = train_estimator(data.histories, data.labels, cfg.learner, num_sides=cfg.env.pitch.num_regions,
                             seed=cfg.seed, groups=data.groups)
     out = model.save(args.out)
@@ -278,8 +300,11 @@ def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> i
 
 __all__ = [
     "Collect", "EstimatorData", "EstimatorLoadError", "EstimatorModel", "EstimatorReport", "load_data", "main",
-    "split_indices", "train_estimator",
+    "save_data", "split_indices", "train_estimator",
 ]
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # The program wires the game layer in; importing learners.estimator as a library never loads MuJoCo.
+    from actors.estimator_data import collect_estimator_data
+
+    raise SystemExit(main(collect=collect_estimator_data))

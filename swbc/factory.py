@@ -20,7 +20,8 @@ def make_skills(cfg: EnvConfig, scene: SceneInfo) -> tuple[SkillController, Skil
     else:
         from swbc.policy import PolicySWBC
 
-        shooter = PolicySWBC.from_manifest(scene.g1, sk.shooter_policy, role="shooter")
+        shooter = PolicySWBC.from_manifest(scene.g1, sk.shooter_policy, role="shooter",
+                                           control_hz=cfg.timing.control_hz)
     if sk.keeper == "hold":
         keeper: SkillController = hold_keeper(scene.go2)
     elif sk.keeper == "reference":
@@ -30,5 +31,6 @@ def make_skills(cfg: EnvConfig, scene: SceneInfo) -> tuple[SkillController, Skil
     else:
         from swbc.policy import PolicySWBC
 
-        keeper = PolicySWBC.from_manifest(scene.go2, sk.keeper_policy, role="keeper")
+        keeper = PolicySWBC.from_manifest(scene.go2, sk.keeper_policy, role="keeper",
+                                          control_hz=cfg.timing.control_hz)
     return shooter, keeper

@@ -39,7 +39,7 @@ def episode():
 
 
 def _summary(res):
-    return {"outcome": res.outcome, "side": res.side, "seed": res.seed, "initiator_id": 3, "responder_id": 7,
+    return {"outcome": res.outcome, "side": res.side, "seed": res.seed, "initiator_member": 3, "responder_member": 7,
             "t_block": res.t_block}
 
 
@@ -59,7 +59,7 @@ def test_round_trip_of_a_real_episode(tmp_path, episode):
             else:
                 assert got[name] == value, name
     assert summary["outcome"] == "goal" and summary["side"] == 1 and summary["seed"] == 4
-    assert (summary["initiator_id"], summary["responder_id"], summary["decisions"]) == (3, 7, len(log))
+    assert (summary["initiator_member"], summary["responder_member"], summary["decisions"]) == (3, 7, len(log))
     assert summary["t_block"] is None and math.isnan(res.t_block)          # NaN is stored as null
     assert [r["keeper_mode"] for r in records[:3]] == ["cover", "defer", "defer"]
 

@@ -1,0 +1,19 @@
+from pathlib import Path
+
+import pytest
+
+from configs.loader import load
+from configs.schema import RunConfig
+
+CONFIGS = sorted(p for p in Path("configs").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_shipped_configs_load(path):
+    cfg = load(RunConfig, path)
+    assert cfg.env.pitch.num_regions >= 2
+
+
+def test_paper_betas():
+    assert load(RunConfig, "configs/paper_v1.yaml").env.launch.beta == 0.8
+    assert load(RunConfig, "configs/paper_v2.yaml").env.launch.beta == 0.9
