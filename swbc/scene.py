@@ -81,6 +81,8 @@ def add_pitch(spec: mujoco.MjSpec, pitch: PitchConfig) -> None:
     m, rad = pitch.ball_mass, pitch.ball_radius
     ball.mass = m
     ball.inertia = [2.0 / 3.0 * m * rad * rad] * 3      # thin spherical shell
+    ball.ipos = [0.0, 0.0, 0.0]                          # centre of mass at the centre
+    ball.iquat = [1.0, 0.0, 0.0, 0.0]
     ball.explicitinertial = True
     bg = ball.add_geom(name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[rad, 0, 0],
                        rgba=[0.95, 0.95, 0.95, 1.0], condim=6,
