@@ -10,17 +10,19 @@ left leg 6, right leg 6, waist yaw/roll/pitch, left arm 7, right arm 7.
 
 PD gains (:data:`KP`, :data:`KD`) are ours, chosen for standing and kicking with a model-based skill:
 
-* Legs: hip pitch/roll 200, hip yaw 150, knee 250 N·m/rad (kd 4–6 N·m·s/rad, about critical for the
-  swinging leg). Ankle pitch 400 / 10: with the feet flat, the two ankles in parallel must clearly
-  exceed the whole-body gravity stiffness m·g·h ≈ 33 kg · 9.81 · 0.69 m ≈ 223 N·m/rad, or the robot
-  rocks about its ankles. With 200 per ankle the PD stand sways ±7 cm for seconds; with 400 / 10 it
-  settles within 4 mm. Ankle roll 80 / 2 (laterally the two legs form a parallelogram braced by the
-  hip rolls, so less is needed). The implicitfast integrator keeps all of this stable at 2 ms.
+* Legs: hip pitch/roll 200 / 10, hip yaw 150 / 4, knee 250 / 8 N·m/rad, N·m·s/rad (kd near critical for
+  the swinging leg: hip ~0.5 kg·m², knee ~0.15 kg·m² about the joint). Ankle pitch and roll 400 / 40:
+  with the feet flat the ankles must clearly exceed the whole-body gravity stiffness
+  m·g·h ≈ 33 kg · 9.81 · 0.62 m ≈ 200 N·m/rad, and in single support one ankle roll alone must (80 lets
+  the body roll over the stance foot); kd 40 damps the whole-body sway mode about the ankles (with 10
+  it is ζ ≈ 0.1). A skill that moves the ankles fast adds kd·q̇_ref/kp to its targets. The
+  implicitfast integrator keeps all of this stable at 2 ms.
 * Waist 150 / 4. Arms: shoulders 60 / 2, elbow 40 / 1.5, wrist roll 20 / 1, wrist pitch/yaw 10 / 0.5.
 
-Geometry: the MJX variant's primitive colliders (capsules and spheres), except that each foot is one
-box, :data:`FOOT_BOX_HALF` at :data:`FOOT_BOX_POS` in the ankle_roll link, whose bottom face is the
-sole patch of the facts (x −0.05…0.13 m, y ±0.03 m, 0.035 m below the ankle_roll origin). Self-contacts
+Geometry: the MJX variant's primitive colliders (capsules and spheres), except that each foot is a
+sole box, :data:`FOOT_BOX_HALF` at :data:`FOOT_BOX_POS` in the ankle_roll link, whose bottom face is the
+sole patch of the facts (x −0.05…0.13 m, y ±0.03 m, 0.035 m below the ankle_roll origin), with the
+foot's upper volume (:data:`FOOT_UPPER_HALF`) above it as the striking toe face. Self-contacts
 are off (see :mod:`swbc.robots.common`). Visual geoms are coloured copies of the colliders plus a few
 shapes (shoulder and hip motors, chest, visor).
 
@@ -84,12 +86,12 @@ M4010 = Motor("4010", 5.0, 22.0, 0.00425)
 
 # Per-joint facts for one limb side (left ranges) and the waist: motor, range (rad), kp, kd.
 _LEG = (
-    ("hip_pitch", M7520_14, (-2.5307, 2.8798), 200.0, 5.0),
-    ("hip_roll", M7520_22, (-0.5236, 2.9671), 200.0, 5.0),
+    ("hip_pitch", M7520_14, (-2.5307, 2.8798), 200.0, 10.0),
+    ("hip_roll", M7520_22, (-0.5236, 2.9671), 200.0, 10.0),
     ("hip_yaw", M7520_14, (-2.7576, 2.7576), 150.0, 4.0),
-    ("knee", M7520_22, (-0.087267, 2.8798), 250.0, 6.0),
-    ("ankle_pitch", M5020X2, (-0.87267, 0.5236), 400.0, 10.0),
-    ("ankle_roll", M5020X2, (-0.2618, 0.2618), 80.0, 2.0),
+    ("knee", M7520_22, (-0.087267, 2.8798), 250.0, 8.0),
+    ("ankle_pitch", M5020X2, (-0.87267, 0.5236), 400.0, 40.0),
+    ("ankle_roll", M5020X2, (-0.2618, 0.2618), 400.0, 40.0),
 )
 _WAIST = (
     ("waist_yaw", M7520_14, (-2.618, 2.618), 150.0, 4.0),
@@ -161,6 +163,11 @@ STAND_HEIGHT = 0.784202
 FOOT_BOX_HALF: Vec3 = (0.09, 0.03, 0.008)
 FOOT_BOX_POS: Vec3 = (0.04, 0.0, -0.027)
 SOLE_DEPTH = 0.035
+#: The foot's upper volume above the sole box (the shoe of the real foot): x −0.02…0.13, top 0.009 m above
+#: the ankle_roll origin, so the toe face is 4.4 cm tall. It sits 16 mm above the sole and never carries
+#: the stance; it is what a toe kick strikes the ball with.
+FOOT_UPPER_HALF: Vec3 = (0.075, 0.03, 0.014)
+FOOT_UPPER_POS: Vec3 = (0.055, 0.0, -0.005)
 #: Sliding friction of the soles (× RobotParams.foot_friction_scale); the feet have priority 1, so
 #: this value, not the ground's, is used in foot contacts.
 FOOT_FRICTION = 1.0
@@ -260,7 +267,8 @@ def _leg(side: str) -> list[_Link]:
                        _pick((-0.000481092, 0.728482, -0.000618967, 0.685065),
                              (0.000481092, 0.728482, 0.000618967, 0.685065), s),
                        (0.00167218, 0.0016161, 0.000217621)),
-              collision=((f"{p}_foot_box", Shape(G.mjGEOM_BOX, FOOT_BOX_HALF, FOOT_BOX_POS)),),
+              collision=((f"{p}_foot_box", Shape(G.mjGEOM_BOX, FOOT_BOX_HALF, FOOT_BOX_POS)),
+                         (f"{p}_foot_upper", Shape(G.mjGEOM_BOX, FOOT_UPPER_HALF, FOOT_UPPER_POS))),
               sites=((f"{p}_foot", (FOOT_BOX_POS[0], 0.0, -SOLE_DEPTH)),)),
     ]
 
