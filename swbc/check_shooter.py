@@ -38,7 +38,8 @@ BETAS = (0.8, 0.9, 1.0)
 
 
 def _cfg(cfg: EnvConfig, beta: float | None = None) -> EnvConfig:
-    skills = dataclasses.replace(cfg.skills, shooter="reference", keeper="hold")
+    shooter = cfg.skills.shooter if cfg.skills.shooter != "hold" else "reference"
+    skills = dataclasses.replace(cfg.skills, shooter=shooter, keeper="hold")
     launch = cfg.launch if beta is None else dataclasses.replace(cfg.launch, mode="scaled", beta=beta)
     return dataclasses.replace(cfg, skills=skills, launch=launch)
 
@@ -143,8 +144,11 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--shooter", default="reference", choices=["reference", "quasistatic", "policy"])
     args = ap.parse_args(argv)
-    print(json.dumps(shooter_metrics(args.episodes, args.seed, EnvConfig()), indent=2))
+    cfg = EnvConfig()
+    cfg = dataclasses.replace(cfg, skills=dataclasses.replace(cfg.skills, shooter=args.shooter))
+    print(json.dumps(shooter_metrics(args.episodes, args.seed, cfg), indent=2))
 
 
 if __name__ == "__main__":
