@@ -13,7 +13,9 @@ $(STAMP): pyproject.toml constraints.txt
 
 setup: $(STAMP)
 
+# The main job: train the frozen intent estimator named in the default config (once), then the league.
 run: $(STAMP)
+	test -f runs/estimator/estimator.json || $(BIN)/python -m learners.estimator --config configs/default.yaml --out runs/estimator
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m league.run --config configs/default.yaml
 
 test: $(STAMP)

@@ -208,7 +208,8 @@ class LeagueEvaluator:
         self.recordings.mkdir(parents=True, exist_ok=True)
         for e, (records, stats) in enumerate(zip(res.recordings, res.episodes, strict=False)):
             summary = _summary(stats, i, j, e)
-            write_episode_mcap(self.recordings / f"eval-i{i:03d}-r{j:03d}-{e}.mcap", records, summary)
+            write_episode_mcap(self.recordings / f"eval-i{i:03d}-r{j:03d}-{e}.mcap", records, summary,
+                               pitch=self.cfg.env.pitch)
 
 
 def _summary(stats: EpisodeStats, i: int, j: int, e: int) -> dict[str, object]:
