@@ -26,8 +26,8 @@ def render_episode(env, seed: int, width: int = 480, height: int = 320, every: i
 
     renderer = mujoco.Renderer(env.model, height, width)
     cam = mujoco.MjvCamera()
-    cam.lookat[:] = [env.cfg.pitch.goal_distance * 0.45, 0.0, 0.4]
-    cam.distance, cam.azimuth, cam.elevation = 6.5, 205.0, -18.0
+    cam.lookat[:] = [env.cfg.pitch.goal_distance * 0.5, 0.0, 0.3]
+    cam.distance, cam.azimuth, cam.elevation = 9.0, 118.0, -20.0
     frames: list[np.ndarray] = []
     env.reset(seed=seed)
     tick = [0]
@@ -50,9 +50,13 @@ def render_episode(env, seed: int, width: int = 480, height: int = 320, every: i
     return frames
 
 
-def keyframe_strip(frames: list[np.ndarray], n: int = 8) -> np.ndarray:
+def keyframe_strip(frames: list[np.ndarray], n: int = 8, rows: int = 2) -> np.ndarray:
+    """``n`` evenly spaced frames tiled in ``rows`` rows (left to right, top to bottom)."""
     idx = np.linspace(0, len(frames) - 1, n).round().astype(int)
-    return np.concatenate([frames[i] for i in idx], axis=1)
+    per_row = -(-n // rows)
+    tiles = [frames[i] for i in idx] + [np.zeros_like(frames[0])] * (rows * per_row - n)
+    return np.concatenate([np.concatenate(tiles[r * per_row:(r + 1) * per_row], axis=1) for r in range(rows)],
+                          axis=0)
 
 
 def main(argv: list[str] | None = None) -> int:

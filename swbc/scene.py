@@ -54,7 +54,11 @@ def add_pitch(spec: mujoco.MjSpec, pitch: PitchConfig) -> None:
                            rgb1=[0.20, 0.45, 0.20], rgb2=[0.17, 0.40, 0.17])
     mat = spec.add_material(name="grass", texrepeat=[8, 8])
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
-    world.add_light(pos=[3.0, 0.0, 6.0], dir=[0.0, 0.0, -1.0], diffuse=[0.8, 0.8, 0.8])
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.55, 0.55, 0.55]
+    for x in (0.0, pitch.goal_distance):
+        world.add_light(pos=[x, 0.0, 8.0], dir=[0.0, 0.0, -1.0], diffuse=[0.6, 0.6, 0.6],
+                        castshadow=False)
     ground = world.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                             material="grass", friction=[1.0, 0.005, 0.0001])
     ground.contype, ground.conaffinity = GROUND_BITS
