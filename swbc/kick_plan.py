@@ -16,7 +16,8 @@ follows a linear-inverted-pendulum trajectory whose ZMP tracks the stance foot (
 whole run-up, starting and ending at rest). Only the kick swing depends on the command.
 
 Foot poses are poses of the sole-centre sites (``left_foot``/``right_foot``); the kicking surface is the
-front face of the right foot's sole box, :data:`TOE_OFFSET` from the site in the foot frame.
+front (toe) face of the right foot (sole box and upper box together: x = 0.13 m in the ankle_roll frame,
+0 … 4.4 cm above the sole), whose centre is :data:`TOE_OFFSET` from the site in the foot frame.
 """
 
 from __future__ import annotations
@@ -25,21 +26,23 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
+from scipy.sparse.linalg import spsolve
 
 GRAVITY = 9.81
-#: Centre of the front (toe) face of the sole box, in the foot-site frame.
-TOE_OFFSET = np.array([0.09, 0.0, 0.008])
+#: Centre of the toe face (sole box + upper box, 4.4 cm tall), in the foot-site frame.
+TOE_OFFSET = np.array([0.09, 0.0, 0.022])
 
 
 @dataclass(frozen=True)
 class KickTiming:
     """Phase durations (s)."""
 
-    shift1: float = 0.45
-    step1: float = 0.45
+    shift1: float = 0.35
+    step1: float = 0.40
     shift2: float = 0.30
-    step2: float = 0.50
-    shift3: float = 0.35
+    step2: float = 0.45
+    shift3: float = 0.30
     backlift: float = 0.20
     downswing: float = 0.25
     follow: float = 0.15
@@ -62,15 +65,20 @@ class KickGeometry:
     plant: tuple[float, float] = (-0.22, 0.20)       # left (plant) foot site beside the ball
     step_height: float = 0.07                        # swing-foot clearance of the run-up steps
     touch_depth: float = 0.01                        # run-up steps aim this far into the ground
-    backlift: tuple[float, float] = (-0.45, 0.12)    # right foot site at the top of the back-lift (x, z)
-    backlift_pitch: float = 0.5                      # toe-down foot pitch at the top of the back-lift (rad)
-    toe_height: float = 0.12                        # toe-face centre height at impact
-    impact_speed: float = 2.5                        # planned foot speed through the ball (m/s)
-    approach: float = 0.20                           # straight approach along the aim before impact
-    pursuit: float = 0.06                            # horizon (s) of the line pursuit
-    follow_dist: float = 0.22                        # follow-through past the impact point
+    backlift: tuple[float, float] = (-0.30, 0.13)    # swing apex: (distance behind the impact site along
+    #                                                  the aim, site height)
+    backlift_speed: float = 0.3                      # forward site speed at the apex (m/s)
+    backlift_pitch: float = 0.45                     # toe-down foot pitch at the top of the back-lift (rad)
+    toe_height: float = 0.11                         # toe-face centre height at impact (= ball centre)
+    impact_speed: float = 2.0                        # planned site speed through the ball (m/s)
+    follow_dist: float = 0.20                        # follow-through past the impact site
+    setdown_dist: float = 0.12                       # where the kicking foot comes down, past the impact site
     pelvis_height: float = 0.70
     com_height: float = 0.62                         # LIPM height
+    aim_accel: float = 12.0                           # rad/s²: bound on how fast the swing can be re-aimed
+    aim_rate: float = 4.0                            # rad/s: bound on the re-aiming rate
+    yaw_trim: float = -0.006                            # rad: toe-face yaw offset at impact (calibration of
+    #                                                  the ball direction against the face direction)
 
 
 def min_jerk(s: float) -> tuple[float, float]:
@@ -122,29 +130,30 @@ def lipm_com(zmp: np.ndarray, weights: np.ndarray, c0: np.ndarray, v0: np.ndarra
     w2 = GRAVITY / height
     k = 1.0 / (w2 * dt * dt)
     big = 1e3
-    m = 3 + (n - 2) + max(n - 3, 0)
-    a = np.zeros((m, n))
-    b = np.zeros((m, 2))
-    a[0, 0] = big
-    b[0] = big * c0
-    a[1, 1] = big
-    b[1] = big * (c0 + v0 * dt)
-    a[2, -1], a[2, -2] = big, -big
-    r = 3
+    rows, cols, vals = [0, 1, 2, 2], [0, 1, n - 1, n - 2], [big, big, big, -big]
+    b = [big * c0, big * (c0 + v0 * dt), np.zeros(2)]
     idx = np.arange(1, n - 1)
     sw = np.sqrt(weights[1:n - 1])
-    a[r + idx - 1, idx] = sw * (1.0 + 2.0 * k)
-    a[r + idx - 1, idx - 1] = -k * sw
-    a[r + idx - 1, idx + 1] = -k * sw
-    b[r:r + n - 2] = sw[:, None] * zmp[1:n - 1]
-    r += n - 2
+    r = 3 + idx - 1
+    for off, coef in ((0, 1.0 + 2.0 * k), (-1, -k), (1, -k)):
+        rows += list(r)
+        cols += list(idx + off)
+        vals += list(coef * sw)
+    b.extend(sw[:, None] * zmp[1:n - 1])
     sj = math.sqrt(smooth)
     jdx = np.arange(1, n - 2)
-    a[r + jdx - 1, jdx - 1] = -sj
-    a[r + jdx - 1, jdx] = 3 * sj
-    a[r + jdx - 1, jdx + 1] = -3 * sj
-    a[r + jdx - 1, jdx + 2] = sj
-    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    r = 3 + (n - 2) + jdx - 1
+    for off, coef in ((-1, -sj), (0, 3 * sj), (1, -3 * sj), (2, sj)):
+        rows += list(r)
+        cols += list(jdx + off)
+        vals += [coef] * len(jdx)
+    m = 3 + (n - 2) + max(n - 3, 0)
+    a = sparse.csr_matrix((vals, (rows, cols)), shape=(m, n))
+    b.append(np.zeros((m - 3 - (n - 2), 2)))
+    bb = np.vstack([np.atleast_2d(x) for x in b])
+    ata = (a.T @ a).tocsc()
+    atb = a.T @ bb
+    sol = np.column_stack([spsolve(ata, atb[:, j]) for j in range(2)])
     return sol
 
 
