@@ -348,7 +348,18 @@ class PenaltyEnv(ParallelEnv):
         st.contact_speed = speed
         if lc.mode == "scaled" and speed > 1e-9:
             d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3] = v * (lc.beta * lc.nominal_speed / speed)
+            if lc.spin == "rolling":
+                self._set_rolling_spin()
         st.launch_speed = float(np.linalg.norm(d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3]))
+
+    def _set_rolling_spin(self) -> None:
+        """Spin of rolling without slip for the ball's horizontal velocity: ω = ẑ × v_h / r."""
+        d, sc = self.data, self.scene
+        v = d.qvel[sc.ball_dof:sc.ball_dof + 3]
+        w_world = np.array([-v[1], v[0], 0.0]) / self.cfg.pitch.ball_radius
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, d.qpos[sc.ball_qpos + 3:sc.ball_qpos + 7])
+        d.qvel[sc.ball_dof + 3:sc.ball_dof + 6] = rot.reshape(3, 3).T @ w_world   # free joint: body frame
 
     def _check_crossing(self, t0: float, p0: np.ndarray) -> None:
         d, st, pitch = self.data, self.state, self.cfg.pitch

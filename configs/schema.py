@@ -153,6 +153,10 @@ class LaunchConfig:
         "direction kept; contact: leave the ball as the contact made it")
     beta: float = _f(0.8, "β: launch-speed scale (scaled mode)")
     nominal_speed: float = _f(10.0, "nominal launch speed (m/s) that β scales")
+    spin: Literal["rolling", "contact"] = _f(
+        "rolling", "scaled mode: rolling gives the rescaled ball the spin of rolling without slip along its "
+        "horizontal velocity (it leaves the foot rolling, so the speed β sets is the speed it travels at); "
+        "contact keeps the spin the contact made (a skidding ball then loses ~40 % of its speed)")
 
     def __post_init__(self) -> None:
         check(self.beta > 0, "beta", f"must be > 0, got {self.beta}")
