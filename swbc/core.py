@@ -43,8 +43,7 @@ class ShooterCommand:
     target_y: float
 
     def __post_init__(self) -> None:
-        if not isinstance(self.target_y, (int, float)) or not math.isfinite(self.target_y):
-            raise CommandError(f"shooter target_y must be a finite number, got {self.target_y!r}")
+        _check_target("shooter", self.target_y)
 
 
 @dataclass(frozen=True)
@@ -57,8 +56,20 @@ class KeeperCommand:
     def __post_init__(self) -> None:
         if self.mode not in ("defer", "cover"):
             raise CommandError(f"keeper mode must be 'defer' or 'cover', got {self.mode!r}")
-        if not isinstance(self.target_y, (int, float)) or not math.isfinite(self.target_y):
-            raise CommandError(f"keeper target_y must be a finite number, got {self.target_y!r}")
+        _check_target("keeper", self.target_y)
+
+
+def _check_target(who: str, y: object) -> None:
+    if isinstance(y, bool) or not isinstance(y, (int, float)) or not math.isfinite(y):
+        raise CommandError(f"{who} target_y must be a finite number, got {y!r}")
+
+
+def expect_command(command: Any, kind: type, who: str) -> Any:
+    """Check that ``command`` is a valid ``kind`` (re-validated: frozen dataclasses can be forged)."""
+    if not isinstance(command, kind):
+        raise CommandError(f"{who} expects a {kind.__name__}, got {type(command).__name__}: {command!r}")
+    command.__post_init__()
+    return command
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from swbc.core import CommandError, KeeperCommand, RobotHandle, ShooterCommand, SkillController, StateBlob
+from swbc.core import KeeperCommand, RobotHandle, ShooterCommand, SkillController, StateBlob, expect_command
 
 
 class HoldSWBC(SkillController):
@@ -24,9 +24,7 @@ class HoldSWBC(SkillController):
         self._command = None
 
     def set_command(self, command: Any) -> None:
-        if not isinstance(command, self._command_type):
-            raise CommandError(f"{self.handle.name}: expected {self._command_type.__name__}, got {command!r}")
-        self._command = command
+        self._command = expect_command(command, self._command_type, self.handle.name)
 
     def act(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         data.ctrl[self.handle.actuator_ids] = self._targets

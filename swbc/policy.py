@@ -91,7 +91,14 @@ import numpy as np
 from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
-from swbc.core import CommandError, KeeperCommand, RobotHandle, ShooterCommand, SkillController, StateBlob
+from swbc.core import (
+    KeeperCommand,
+    RobotHandle,
+    ShooterCommand,
+    SkillController,
+    StateBlob,
+    expect_command,
+)
 from swbc.robots import ROBOTS
 
 #: The manifest format this module reads and writes.
@@ -504,10 +511,7 @@ class PolicySWBC(SkillController):
         self._reset_time = float(data.time)
 
     def set_command(self, command: Any) -> None:
-        if not isinstance(command, self._command_type):
-            raise CommandError(f"{self.handle.name} policy: expected {self._command_type.__name__}, "
-                               f"got {command!r}")
-        self._command = command
+        self._command = expect_command(command, self._command_type, f"{self.handle.name} policy")
 
     def get_state(self) -> StateBlob:
         return {"last_action": self._last_action.copy(), "targets": self._targets.copy(),

@@ -45,7 +45,7 @@ import mujoco
 import numpy as np
 
 from configs.schema import EnvConfig
-from swbc.core import CommandError, KeeperCommand, RobotHandle, SkillController, StateBlob
+from swbc.core import KeeperCommand, RobotHandle, SkillController, StateBlob, expect_command
 from swbc.robots import go2
 from swbc.scene import SceneInfo
 
@@ -128,13 +128,8 @@ class SavingSWBC(SkillController):
 
     # ------------------------------------------------------------------ command
     def set_command(self, command: Any) -> None:
-        if not isinstance(command, KeeperCommand):
-            raise CommandError(f"SavingSWBC expects a KeeperCommand, got {type(command).__name__}: {command!r}")
+        command = expect_command(command, KeeperCommand, "SavingSWBC")
         mode, y = command.mode, command.target_y
-        if mode not in ("defer", "cover"):
-            raise CommandError(f"keeper mode must be 'defer' or 'cover', got {mode!r}")
-        if isinstance(y, bool) or not isinstance(y, (int, float)) or not math.isfinite(y):
-            raise CommandError(f"keeper target_y must be a finite number, got {y!r}")
         self._mode, self._target = mode, float(y)
         want = 0
         if mode == "cover" and abs(y) >= CENTRE_BAND:

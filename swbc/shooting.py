@@ -34,7 +34,7 @@ import numpy as np
 
 from configs.schema import EnvConfig
 from swbc.assist import AssistGains, BalanceAssist
-from swbc.core import CommandError, RobotHandle, ShooterCommand, SkillController, StateBlob
+from swbc.core import RobotHandle, ShooterCommand, SkillController, StateBlob, expect_command
 from swbc.ik import LegIK, yaw_pitch_mat
 from swbc.kick_plan import (
     TOE_OFFSET,
@@ -162,12 +162,7 @@ class ShootingSWBC(SkillController):
         self.assist.clear(data)
 
     def set_command(self, command: Any) -> None:
-        if not isinstance(command, ShooterCommand):
-            raise CommandError(f"shooter expects a ShooterCommand, got {command!r}")
-        y = command.target_y
-        if isinstance(y, bool) or not isinstance(y, (int, float)) or not math.isfinite(y):
-            raise CommandError(f"shooter target_y must be a finite number, got {y!r}")
-        self.target_y = float(y)
+        self.target_y = float(expect_command(command, ShooterCommand, "shooter").target_y)
 
     def assist_wrench(self) -> np.ndarray:
         return self.assist.wrench()
