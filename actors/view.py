@@ -50,6 +50,52 @@ def render_episode(env, seed: int, width: int = 480, height: int = 320, every: i
     return frames
 
 
+def kick_and_save(env, seed: int, width: int = 360, height: int = 300, n: int = 6) -> np.ndarray:
+    """Two rows of keyframes: the G1's kick (camera at the ball) and the Go2's save (camera at the keeper).
+
+    The shooter aims at the last region; the keeper defers until the ball is launched, then covers that
+    region, so the save row shows a dive committed at kick time.
+    """
+    import mujoco
+
+    renderer = mujoco.Renderer(env.model, height, width)
+    kick_cam, save_cam = mujoco.MjvCamera(), mujoco.MjvCamera()
+    kick_cam.lookat[:] = [-0.25, 0.15, 0.45]
+    kick_cam.distance, kick_cam.azimuth, kick_cam.elevation = 2.6, 60.0, -12.0
+    gx = env.cfg.pitch.goal_distance
+    save_cam.lookat[:] = [gx - 0.3, 0.4, 0.25]
+    save_cam.distance, save_cam.azimuth, save_cam.elevation = 3.4, 20.0, -18.0
+    k = env.cfg.pitch.num_regions
+    env.reset(seed=seed)
+    frames: list[tuple[float, np.ndarray, np.ndarray]] = []
+    original = env._control_tick
+
+    def tick() -> None:
+        original()
+        renderer.update_scene(env.data, camera=kick_cam)
+        a = renderer.render().copy()
+        renderer.update_scene(env.data, camera=save_cam)
+        frames.append((float(env.data.time), a, renderer.render().copy()))
+
+    env._control_tick = tick
+    try:
+        while env.agents:
+            keeper = k if env.state.launched else 0
+            env.step({"initiator": k - 1, "responder": keeper})
+    finally:
+        env._control_tick = original
+        renderer.close()
+    res = env.result()
+    times = np.array([f[0] for f in frames])
+    t_c = res.t_contact if np.isfinite(res.t_contact) else times[len(times) // 2]
+    t_end = times[-1]
+    kick_t = np.linspace(t_c - 0.6, t_c + 0.15, n)
+    save_t = np.linspace(t_c + 0.1, t_end, n)
+    row1 = [frames[int(np.argmin(abs(times - t)))][1] for t in kick_t]
+    row2 = [frames[int(np.argmin(abs(times - t)))][2] for t in save_t]
+    return np.concatenate([np.concatenate(row1, axis=1), np.concatenate(row2, axis=1)], axis=0)
+
+
 def keyframe_strip(frames: list[np.ndarray], n: int = 8, rows: int = 2) -> np.ndarray:
     """``n`` evenly spaced frames tiled in ``rows`` rows (left to right, top to bottom)."""
     idx = np.linspace(0, len(frames) - 1, n).round().astype(int)
@@ -64,10 +110,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--config", default=None)
     ap.add_argument("--record", default=None, help="FILE.mp4 or FILE.png: render offscreen instead")
+    ap.add_argument("--keyframes", default=None, help="FILE.png: kick and save keyframes (offscreen)")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
     with exit_on_config_error():
         cfg = load(RunConfig, args.config, args.overrides)
+    if args.keyframes is not None:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from PIL import Image
+
+        from actors.env import PenaltyEnv
+
+        env = PenaltyEnv(cfg.env)
+        out = Path(args.keyframes)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        Image.fromarray(kick_and_save(env, args.seed)).save(out)
+        print(f"wrote {out} (outcome {env.result().outcome})")
+        return 0
     if args.record is not None:
         out = Path(args.record)
         if out.suffix not in (".mp4", ".png"):
