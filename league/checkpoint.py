@@ -22,19 +22,19 @@ Calling loop (the league's driver)::
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import logging
 import os
 import re
 import shutil
-import tempfile
 import time
 import uuid
 from collections.abc import Mapping
 from pathlib import Path, PurePosixPath
 from typing import Any
+
+from learners.io import atomic_write
 
 log = logging.getLogger(__name__)
 
@@ -71,20 +71,7 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     Readers see either the old file or the new one, never a torn write. Parent directories are created.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    tmp = Path(tmp_name)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
-    fsync_dir(path.parent)
+    atomic_write(path, data)
     return path
 
 
