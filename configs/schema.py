@@ -35,6 +35,9 @@ class RobotParams:
     foot_friction_scale: float = _f(1.0, "scale on the sliding friction of the feet")
 
     def __post_init__(self) -> None:
+        check(self.source == "builtin", "source",
+              "menagerie models are not wired into the scene in this version (their actuators, foot geoms and "
+              "names differ from the built-in models); use source: builtin")
         for name in ("torque_scale", "mass_scale", "foot_friction_scale"):
             v = getattr(self, name)
             check(0.1 <= v <= 10.0, name, f"must be in [0.1, 10], got {v}")
