@@ -12,7 +12,8 @@ stored lead of ``--episodes`` nominal episodes × every region centre):
 * ``one_worker_per_s`` / ``two_workers_per_s`` — :class:`actors.probe.ProbePool` with 1 and 2 workers of
   ``--backend`` (spawned processes or Ray actors), started before timing;
 * ratios ``two_vs_one`` (goal >= 1.8) and ``serial_vs_naive``; ``naive_matches`` checks that the naive
-  replay ends in the same physical state (digest) as the snapshot branch.
+  replay ends in the same physical state (digest) as the snapshot branch, ``pools_match`` that the pools
+  return exactly the in-process outcomes.
 
 With ``--skills hold`` the shooter holds its stance and the kick is scripted (``dicmap.kick: scripted``).
 """
@@ -97,9 +98,14 @@ def main() -> None:
     cfg = _config(args.skills)
     worker = ProbeWorker(cfg.env, cfg.dicmap)
     jobs, naive = _jobs(cfg, worker, args.episodes)
+    if args.backend == "ray":
+        import ray
+
+        ray.init(address="local", num_cpus=3, include_dashboard=False, log_to_driver=False,
+                 _node_ip_address="127.0.0.1", configure_logging=False)    # room for both pools' actors
     pools = {n: ProbePool(cfg.env, cfg.dicmap, workers=n, backend=args.backend) for n in (1, 2)}
     rates: dict[str, list[float]] = {"naive": [], "serial": [], "one": [], "two": []}
-    matches = True
+    naive_ok = pools_ok = True
     try:
         for _ in range(args.repeats):
             t0 = time.perf_counter()
@@ -108,15 +114,19 @@ def main() -> None:
             t0 = time.perf_counter()
             ref: list[BranchOutcome] = [worker.run(j) for j in jobs]
             rates["serial"].append(_rate(len(jobs), time.perf_counter() - t0))
-            matches &= digests == [o.digest for o in ref]
+            naive_ok &= digests == [o.digest for o in ref]
             for n, key in ((1, "one"), (2, "two")):
                 t0 = time.perf_counter()
                 out = pools[n].map(jobs)
                 rates[key].append(_rate(len(jobs), time.perf_counter() - t0))
-                matches &= out == ref
+                pools_ok &= out == ref
     finally:
         for p in pools.values():
             p.close()
+        if args.backend == "ray":
+            import ray
+
+            ray.shutdown()
     med = {k: float(np.median(v)) for k, v in rates.items()}
     print(json.dumps({
         "benchmark": "probe_throughput", "skills": args.skills, "backend": args.backend, "cpus": os.cpu_count(),
@@ -124,7 +134,7 @@ def main() -> None:
         "naive_per_s": round(med["naive"], 2), "serial_per_s": round(med["serial"], 2),
         "one_worker_per_s": round(med["one"], 2), "two_workers_per_s": round(med["two"], 2),
         "two_vs_one": round(med["two"] / med["one"], 3), "serial_vs_naive": round(med["serial"] / med["naive"], 3),
-        "naive_matches": bool(matches), "goal_two_vs_one": 1.8,
+        "naive_matches": bool(naive_ok), "pools_match": bool(pools_ok), "goal_two_vs_one": 1.8,
         "load_avg_1m": round(os.getloadavg()[0], 2),
     }))
 
