@@ -10,11 +10,11 @@ env:
     history_len: 8
   estimator: runs/estimator
 learner:
-  lr: 0.0003
+  lr: 0.003
   lr_schedule: linear
-  entropy_coef: 0.01
+  entropy_coef: 0.003
   hidden: [64, 64]
-  epochs: 4
+  epochs: 8
   minibatches: 4
 league:
   iterations: 20
