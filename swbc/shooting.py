@@ -141,15 +141,20 @@ class ShootingSWBC(SkillController):
         self.plan.from_state(state["plan"])
         self.assist._last = np.array(state["assist_last"], dtype=float)
 
+    def _sites(self, model: mujoco.MjModel) -> list[int]:
+        """Foot site ids (looked up once per model; not episode state, so set_state needs no reset)."""
+        if self._site_ids is None:
+            self._site_ids = [model.site(n).id for n in g1.FOOT_SITES]
+        return self._site_ids
+
     # ------------------------------------------------------------------ interface
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
         self._init_state()
-        if self._site_ids is None:
-            self._site_ids = [model.site(n).id for n in g1.FOOT_SITES]
+        sites = self._sites(model)
         sc = self.scene
         self.ball = data.qpos[sc.ball_qpos:sc.ball_qpos + 3].copy()
-        feet = np.array([data.site_xpos[s] for s in self._site_ids])
-        yaws = np.array([_yaw_of(data.site_xmat[s].reshape(3, 3)) for s in self._site_ids])
+        feet = np.array([data.site_xpos[s] for s in sites])
+        yaws = np.array([_yaw_of(data.site_xmat[s].reshape(3, 3)) for s in sites])
         com = data.subtree_com[self.handle.root_body].copy()
         self.plan.build(feet, yaws, com, self.ball)
         self.height0 = float(data.qpos[self.handle.qpos_adr[2]])
@@ -272,11 +277,12 @@ class ShootingSWBC(SkillController):
         t = self.tick * self.dt
         root = self.handle.root_body
         self._steer()
-        self._foot_yaw = _yaw_of(data.site_xmat[self._site_ids[1]].reshape(3, 3))
+        sites = self._sites(model)
+        self._foot_yaw = _yaw_of(data.site_xmat[sites[1]].reshape(3, 3))
         # touchdowns: latch where the foot actually landed; re-plan the CoM from its planned state
         for side in (1, 0):
             if self.tick == self._t_touch[side]:
-                s_id = self._site_ids[side]
+                s_id = sites[side]
                 self.plan.touchdown(side, data.site_xpos[s_id], _yaw_of(data.site_xmat[s_id].reshape(3, 3)))
                 i = self.tick
                 c0 = self.plan.com[i].copy()

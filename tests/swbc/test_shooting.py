@@ -188,3 +188,23 @@ def test_revision_is_followed_until_contact() -> None:
     # aiming further left means striking the ball further right of its centre
     assert keep[1] - sh.swing_p[1] > 1e-3
     assert dataclasses.asdict(ShooterCommand(CENTERS[1]))["target_y"] == sh.target_y
+
+
+def test_restore_into_a_fresh_env_without_reset():
+    """A probe worker restores snapshots into an env that never ran reset(); the kick continues identically."""
+    from actors.env import PenaltyEnv
+    from configs.loader import load
+    from configs.schema import RunConfig
+
+    cfg = load(RunConfig, overrides=["env.skills.keeper=hold"]).env
+    a = PenaltyEnv(cfg)
+    a.reset(seed=3)
+    for _ in range(18):
+        a.step({"initiator": 1, "responder": 0})
+    snap = a.snapshot()
+    b = PenaltyEnv(cfg)
+    b.restore(snap)
+    for _ in range(4):
+        a.step({"initiator": 0, "responder": 0})
+        b.step({"initiator": 0, "responder": 0})
+        assert (a.data.qpos == b.data.qpos).all()
