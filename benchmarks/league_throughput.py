@@ -5,7 +5,7 @@ and the share of an iteration's wall time the learner waits for data.
 
 Prints one JSON object. All rates are measured in this one process, side by side, on the same requests:
 ``local_steps_per_s`` (LocalWorkerGroup, 1 worker), ``ray1_steps_per_s`` (RayWorkerGroup, 1 actor),
-``ray2_steps_per_s`` (2 actors, one request each), ``ratio_ray1_local`` (goal ≥ 0.95),
+``ray2_steps_per_s`` (2 actors, one request each; every mode runs the same two requests), ``ratio_ray1_local`` (goal ≥ 0.95),
 ``ratio_ray2_ray1`` (goal ≥ 1.8 on 2 cores), ``learner_samples_per_s`` (PPO update on the collected batch),
 ``learner_wait_share`` = collect time / (collect + update) of one synchronous iteration.
 """
@@ -59,16 +59,16 @@ def main() -> None:
         local = LocalWorkerGroup(cfg1)
         reqs = requests(cfg1, args.episodes, 2, 0)
         local.collect(requests(cfg1, 1, 1, 999))                        # warm-up (imports, first env)
-        r_local, chunks = rate(local, reqs[:1])
+        r_local, chunks = rate(local, reqs)                             # the same two requests everywhere
         ray1 = RayWorkerGroup(cfg1)                                     # 1 actor, 1 CPU
         ray1.collect(requests(cfg1, 1, 1, 999))
-        r_ray1, _ = rate(ray1, reqs[:1])
+        r_ray1, _ = rate(ray1, reqs)                                    # one after the other on one actor
         ray1.close()
         ray2 = RayWorkerGroup(cfg2)                                     # 2 actors, 1 CPU each
         ray2.collect(requests(cfg1, 1, 2, 999))
         r_ray2, _ = rate(ray2, reqs)
         ray2.close()
-        r_local_b, _ = rate(local, reqs[:1])                            # local again: bracket the Ray runs
+        r_local_b, _ = rate(local, reqs)                            # local again: bracket the Ray runs
         r_local = (r_local + r_local_b) / 2
         learner = PPOLearner(policy_specs(cfg1)["initiator"], cfg1.learner, total_updates=10, seed=0)
         batch = TrajectoryBatch.concatenate([c.batch for c in chunks])
