@@ -21,8 +21,9 @@ def run(*args, timeout=300):
 
 
 def test_local_run_writes_the_run_directory(tmp_path):
+    """The smoke config as shipped: real skills, real kicks, MCAP recordings and the figure."""
     d = tmp_path / "run"
-    proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(d), *FAST)
+    proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(d))
     assert proc.returncode == 0, proc.stderr
     for name in ("config.yaml", "metrics.jsonl", "summary.json", "pool", "checkpoints"):
         assert (d / name).exists(), name
@@ -35,6 +36,16 @@ def test_local_run_writes_the_run_directory(tmp_path):
     lines = (d / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(s)["iteration"] for s in lines] == [1, 2, 3]
     assert "[league] it 3/3" in proc.stdout
+    assert summary["episodes"] == 24 and summary["env_steps"] > 0
+    assert sum(sum(row) for row in summary["payoff"]["episodes"]) == summary["eval_episodes"]
+    recordings = sorted((d / "recordings").glob("*.mcap"))
+    assert recordings, "evaluation episodes are recorded"
+    from league.recording import read_episode_mcap
+
+    records, episode = read_episode_mcap(recordings[0])
+    assert records and episode["outcome"] in ("goal", "save", "miss", "fall", "timeout")
+    png = (d / "figures" / "training_dynamics.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def _final_state(d: Path) -> dict[str, np.ndarray]:
