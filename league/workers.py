@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 import socket
 import sys
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,6 +43,20 @@ class Lost:
 
 class WorkerFailure(RuntimeError):
     """A worker slot died more often than ``workers.max_restarts`` allows."""
+
+
+class Progress:
+    """A status line every ``every_s`` seconds while a batch of requests is outstanding (long iterations)."""
+
+    def __init__(self, every_s: float, what: str, total: int) -> None:
+        self.every_s, self.what, self.total = every_s, what, total
+        self.t0 = self.last = time.perf_counter()
+
+    def done(self, n: int) -> None:
+        now = time.perf_counter()
+        if self.every_s > 0 and now - self.last >= self.every_s and n < self.total:
+            print(f"[league]   {self.what}: {n}/{self.total} requests done ({now - self.t0:.0f} s)", flush=True)
+            self.last = now
 
 
 class WorkerGroup(ABC):
@@ -69,14 +84,23 @@ class LocalWorkerGroup(WorkerGroup):
 
     def __init__(self, cfg: RunConfig) -> None:
         self.num_workers = cfg.workers.num_workers
+        self.progress_s = cfg.logging.progress_every_s
         self.workers = [RolloutWorker(cfg.env, cfg.learner, i, cfg.workers.envs_per_worker)
                         for i in range(self.num_workers)]
 
+    def _run(self, method: str, requests: Sequence[Any]) -> list[Any]:
+        progress = Progress(self.progress_s, method, len(requests))
+        out = []
+        for i, r in enumerate(requests):
+            out.append(getattr(self.workers[i % self.num_workers], method)(r))
+            progress.done(i + 1)
+        return out
+
     def collect(self, requests: Sequence[CollectRequest]) -> list[Chunk | Lost]:
-        return [self.workers[i % self.num_workers].collect(r) for i, r in enumerate(requests)]
+        return self._run("collect", requests)
 
     def evaluate(self, requests: Sequence[EvalRequest]) -> list[EvalResult | Lost]:
-        return [self.workers[i % self.num_workers].evaluate(r) for i, r in enumerate(requests)]
+        return self._run("evaluate", requests)
 
 
 class RayWorkerGroup(WorkerGroup):
@@ -118,18 +142,25 @@ class RayWorkerGroup(WorkerGroup):
     def _run(self, method: str, requests: Sequence[Any]) -> list[Any]:
         ray = self._ray
         refs = [getattr(self.actors[i % self.num_workers], method).remote(r) for i, r in enumerate(requests)]
-        out: list[Any] = []
+        pending = {ref: i for i, ref in enumerate(refs)}
+        out: list[Any] = [None] * len(refs)
         dead: set[int] = set()
-        for i, (ref, req) in enumerate(zip(refs, requests, strict=True)):
-            w = i % self.num_workers
-            try:
-                out.append(ray.get(ref))
-            except (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError) as err:
-                reason = type(err).__name__
-                out.append(Lost(worker=w, episodes=req.episodes, reason=reason))
-                if w not in dead:
-                    dead.add(w)
-                    self._replace(w, reason)
+        progress = Progress(self.cfg.logging.progress_every_s, method, len(refs))
+        timeout = self.cfg.logging.progress_every_s if self.cfg.logging.progress_every_s > 0 else None
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=timeout)
+            for ref in ready:
+                i = pending.pop(ref)
+                w = i % self.num_workers
+                try:
+                    out[i] = ray.get(ref)
+                except (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError) as err:
+                    reason = type(err).__name__
+                    out[i] = Lost(worker=w, episodes=requests[i].episodes, reason=reason)
+                    if w not in dead:
+                        dead.add(w)
+                        self._replace(w, reason)
+            progress.done(len(refs) - len(pending))
         return out
 
     def collect(self, requests: Sequence[CollectRequest]) -> list[Chunk | Lost]:
