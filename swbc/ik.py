@@ -48,12 +48,24 @@ def rot_error(cur: np.ndarray, des: np.ndarray) -> np.ndarray:
     return 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
 
 
-def _dls(jac: np.ndarray, err: np.ndarray, lam2: float) -> np.ndarray:
-    """Damped least squares step Jᵀ (J Jᵀ + λ² I)⁻¹ e (Cholesky; 6×6)."""
-    a = jac @ jac.T
-    a[np.diag_indices_from(a)] += lam2
+def _dls(jac: np.ndarray, err: np.ndarray, lam2: float, a: np.ndarray | None = None,
+         y: np.ndarray | None = None, diag: np.ndarray | None = None) -> np.ndarray:
+    """Damped least squares step Jᵀ (J Jᵀ + λ² I)⁻¹ e (Cholesky; 6×6).
+
+    ``a`` (n×n, C-contiguous), ``y`` (n) and ``diag`` (a view of ``a``'s diagonal) are optional scratch
+    buffers (n = len(err)); they are overwritten.
+    """
+    n = len(err)
+    if a is None:
+        a = np.empty((n, n))
+        diag = None
+    if y is None:
+        y = np.empty(n)
+    if diag is None:
+        diag = a.reshape(-1)[::n + 1]
+    np.matmul(jac, jac.T, out=a)
+    diag += lam2
     mujoco.mju_cholFactor(a, 0.0)
-    y = np.empty(len(err))
     mujoco.mju_cholSolve(y, a, err)
     return jac.T @ y
 
@@ -69,8 +81,21 @@ class LegIK:
         self.hi = self.model.jnt_range[1:, 1].copy()
         self.damping = damping
         self.max_step = 0.25
-        self._jp = np.zeros((3, self.model.nv))
-        self._jr = np.zeros((3, self.model.nv))
+        nv = self.model.nv
+        self._jp = np.zeros((3, nv))
+        self._jr = np.zeros((3, nv))
+        # scratch buffers (results are always copied out or freshly allocated)
+        self._jc = np.zeros((12, nv))                  # stacked site Jacobians (static_torques)
+        self._jac = np.zeros((6, 6))                   # one leg's 6×6 Jacobian (solve_legs)
+        self._err = np.zeros(6)
+        self._a = np.zeros((6, 6))
+        self._a_diag = self._a.reshape(-1)[::7]        # a view of the diagonal of _a
+        self._y = np.zeros(6)
+        self._quat = np.zeros(4)
+        self._bias = np.zeros(nv)
+        self._leg_sl = tuple(slice(s.start - 7, s.stop - 7) for s in LEG_Q)   # leg slices of the 29 angles
+        self._leg_lo = tuple(self.lo[s].copy() for s in self._leg_sl)
+        self._leg_hi = tuple(self.hi[s].copy() for s in self._leg_sl)
         self.q = np.asarray(g1.STAND_QPOS, dtype=float).copy()   # 29 joint angles (the last solution)
         self.base = np.array([0.0, 0.0, g1.STAND_HEIGHT])           # pelvis position of the last solution
 
@@ -102,22 +127,37 @@ class LegIK:
         q = q.copy()
         m, d = self.model, self.data
         lam2 = self.damping ** 2
+        jp, jr, jac, e, a, y, a_diag = self._jp, self._jr, self._jac, self._err, self._a, self._y, self._a_diag
+        site_xpos, site_xmat, qpos = d.site_xpos, d.site_xmat, d.qpos
+        quat = self._quat
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(base_mat).reshape(9))
+        max_step = self.max_step
         for _ in range(iters):
-            self.set_pose(base_pos, base_mat, q)
+            qpos[0:3] = base_pos
+            qpos[3:7] = quat
+            qpos[7:] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)     # the Jacobians use subtree_com: never leave it stale
             for side in legs:
                 pos_des, mat_des = feet[side]
                 s = self.sites[side]
-                e = np.empty(6)
-                e[:3] = pos_des - d.site_xpos[s]
-                e[3:] = rot_error(d.site_xmat[s].reshape(3, 3), mat_des)
-                mujoco.mj_jacSite(m, d, self._jp, self._jr, s)
-                jac = np.vstack([self._jp[:, LEG_V[side]], self._jr[:, LEG_V[side]]])
-                dq = _dls(jac, e, lam2)
-                n = float(np.max(np.abs(dq)))
-                if n > self.max_step:
-                    dq *= self.max_step / n
-                sl = slice(LEG_Q[side].start - 7, LEG_Q[side].stop - 7)
-                q[sl] = np.clip(q[sl] + dq, self.lo[sl], self.hi[sl])
+                np.subtract(pos_des, site_xpos[s], out=e[:3])
+                r = mat_des @ site_xmat[s].reshape(3, 3).T
+                e[3] = 0.5 * (r[2, 1] - r[1, 2])
+                e[4] = 0.5 * (r[0, 2] - r[2, 0])
+                e[5] = 0.5 * (r[1, 0] - r[0, 1])
+                mujoco.mj_jacSite(m, d, jp, jr, s)
+                lv = LEG_V[side]
+                jac[:3] = jp[:, lv]
+                jac[3:] = jr[:, lv]
+                dq = _dls(jac, e, lam2, a, y, a_diag)
+                n = float(np.abs(dq).max())
+                if n > max_step:
+                    dq *= max_step / n
+                sl = self._leg_sl[side]
+                dq += q[sl]
+                np.clip(dq, self._leg_lo[side], self._leg_hi[side], out=dq)
+                q[sl] = dq
         return q
 
     def static_torques(self, support: tuple[float, float]) -> np.ndarray:
@@ -131,23 +171,24 @@ class LegIK:
         m, d = self.model, self.data
         d.qvel[:] = 0.0
         mujoco.mj_comPos(m, d)
-        bias = np.zeros(m.nv)
+        bias = self._bias
         mujoco.mj_rne(m, d, 0, bias)
-        jacs, wts = [], []
+        buf = self._jc
+        wts = []
         for side in (0, 1):
             if support[side] <= 1e-3:
                 continue
-            mujoco.mj_jacSite(m, d, self._jp, self._jr, self.sites[side])
-            jacs.append(np.vstack([self._jp, self._jr]))
+            k = 6 * len(wts)
+            mujoco.mj_jacSite(m, d, buf[k:k + 3], buf[k + 3:k + 6], self.sites[side])
             wts.append(support[side])
-        if not jacs:
+        if not wts:
             return bias[6:].copy()
-        jc = np.vstack(jacs)                               # (6k, nv)
+        jc = buf[:6 * len(wts)]                            # (6k, nv)
         w = np.repeat(np.asarray(wts), 6)
         a = jc[:, :6].T                                    # (6, 6k): base rows of Jcᵀ
         aw = a * w
         mat = aw @ a.T
-        mat[np.diag_indices_from(mat)] += 1e-9
+        mat.flat[::mat.shape[0] + 1] += 1e-9
         y = np.empty(6)
         mujoco.mju_cholFactor(mat, 0.0)
         mujoco.mju_cholSolve(y, mat, bias[:6])

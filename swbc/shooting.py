@@ -269,7 +269,8 @@ class ShootingSWBC(SkillController):
             return 0.0, 1.0
         lf, rf = feet[0][:2], feet[1][:2]
         d = rf - lf
-        a = float(np.clip(np.dot(com - lf, d) / max(float(np.dot(d, d)), 1e-9), 0.0, 1.0))
+        # python min/max instead of np.clip on a scalar (same value; a ±0 weight is a swing foot either way)
+        a = float(min(max(float(np.dot(com - lf, d)) / max(float(np.dot(d, d)), 1e-9), 0.0), 1.0))
         return 1.0 - a, a
 
     # ------------------------------------------------------------------ control tick
