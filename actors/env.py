@@ -41,6 +41,9 @@ INIT_FRAME_DIM = 20
 RESP_FRAME_BASE_DIM = 27
 SHOOTER_FALL_HEIGHT = 0.45   # pelvis below this before contact: the shooter has fallen
 KEEPER_FALL_UP = 0.3         # base z-axis up-component below this: the keeper has fallen
+# Step physics one by one while a sole centre is this close to the ball: contact needs ~0.2 m (ball radius +
+# half a foot) and a foot moves < 0.2 m in one 20 ms tick, so no contact can start inside a batched tick.
+FINE_WINDOW_M = 0.45
 
 
 class EstimatorLike(Protocol):
@@ -166,13 +169,11 @@ class PenaltyEnv(ParallelEnv):
         }
         self._act_spaces = {"initiator": spaces.Discrete(self._k), "responder": spaces.Discrete(self._k + 1)}
         m = self.model
-        self._is_g1_geom = np.zeros(m.ngeom, bool)
-        self._is_g1_geom[self.scene.g1.geom_ids] = True
-        self._is_go2_geom = np.zeros(m.ngeom, bool)
-        self._is_go2_geom[self.scene.go2.geom_ids] = True
         self._foot_geoms = np.array([m.geom(n).id for n in g1.FOOT_GEOMS])
         self._kick_foot = m.geom(g1.FOOT_GEOMS[1]).id   # right foot kicks
         self._ball_geom = self.scene.ball_geom
+        self._touch_g1 = int(m.sensor_adr[m.sensor("ball_touch_g1").id])
+        self._touch_go2 = int(m.sensor_adr[m.sensor("ball_touch_go2").id])
         self._limits = np.concatenate([self.scene.g1.torque_limits, self.scene.go2.torque_limits])
         self._acts = np.concatenate([self.scene.g1.actuator_ids, self.scene.go2.actuator_ids])
         self._weight = {"g1": self.scene.g1.total_mass * 9.81, "go2": self.scene.go2.total_mass * 9.81}
@@ -298,23 +299,16 @@ class PenaltyEnv(ParallelEnv):
             return True
         if not st.launched:
             feet = d.geom_xpos[self._foot_geoms]
-            return bool(np.min(np.linalg.norm(feet - ball, axis=1)) < 0.6)
+            return bool(np.min(np.linalg.norm(feet - ball, axis=1)) < FINE_WINDOW_M)
         vel = d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3]
         keeper = d.xpos[self.scene.go2.root_body]
         reach = 1.2 + float(np.linalg.norm(vel)) * self._substeps * self.model.opt.timestep
         return bool(np.linalg.norm(keeper[:2] - ball[:2]) < reach)
 
     def _ball_contacts(self) -> tuple[bool, bool]:
-        d = self.data
-        n = d.ncon
-        if n == 0:
-            return False, False
-        geoms = d.contact.geom[:n]
-        with_ball = (geoms == self._ball_geom).any(axis=1)
-        if not with_ball.any():
-            return False, False
-        other = np.where(geoms[with_ball, 0] == self._ball_geom, geoms[with_ball, 1], geoms[with_ball, 0])
-        return bool(self._is_g1_geom[other].any()), bool(self._is_go2_geom[other].any())
+        """(G1 touches the ball, Go2 touches the ball) in the last step, from the scene's contact sensors."""
+        sd = self.data.sensordata
+        return bool(sd[self._touch_g1] > 0), bool(sd[self._touch_go2] > 0)
 
     def _contact_events(self, p0: np.ndarray, v0: np.ndarray, t0: float) -> None:
         st = self.state

@@ -105,6 +105,10 @@ def build_scene(cfg: EnvConfig) -> tuple[mujoco.MjModel, SceneInfo]:
     go2_start = (cfg.pitch.goal_distance - cfg.pitch.keeper_x_offset, 0.0, cfg.pitch.keeper_yaw)
     g1.build(spec, params=cfg.robots, pos=(g1_start[0], g1_start[1], g1.STAND_HEIGHT), yaw=g1_start[2])
     go2.build(spec, params=cfg.robots, pos=(go2_start[0], go2_start[1], go2.STAND_HEIGHT), yaw=go2_start[2])
+    for name, root in (("ball_touch_g1", g1.ROOT_BODY), ("ball_touch_go2", go2.ROOT_BODY)):
+        # "found" (1 if any contact between the ball and the robot's subtree): cheaper than scanning contacts.
+        spec.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_GEOM,
+                        objname="ball", reftype=mujoco.mjtObj.mjOBJ_XBODY, refname=root, intprm=[1, 0, 1])
     model = spec.compile()
     info = SceneInfo(
         ball_body=model.body("ball").id,
