@@ -23,7 +23,7 @@ front (toe) face of the right foot (sole box and upper box together: x = 0.13 m 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy import sparse
@@ -32,6 +32,17 @@ from scipy.sparse.linalg import spsolve
 GRAVITY = 9.81
 #: Centre of the toe face (sole box + upper box, 4.4 cm tall), in the foot-site frame.
 TOE_OFFSET = np.array([0.09, 0.0, 0.022])
+
+
+def phase_starts(timing: object) -> dict[str, float]:
+    """Start time of each phase of a timing dataclass (its fields are the phase durations, in order),
+    plus ``end``."""
+    t, out = 0.0, {}
+    for f in fields(timing):
+        out[f.name] = t
+        t += getattr(timing, f.name)
+    out["end"] = t
+    return out
 
 
 @dataclass(frozen=True)
@@ -49,12 +60,7 @@ class KickTiming:
     setdown: float = 0.35
 
     def starts(self) -> dict[str, float]:
-        t, out = 0.0, {}
-        for name in ("shift1", "step1", "shift2", "step2", "shift3", "backlift", "downswing", "follow", "setdown"):
-            out[name] = t
-            t += getattr(self, name)
-        out["end"] = t
-        return out
+        return phase_starts(self)
 
 
 @dataclass(frozen=True)

@@ -56,7 +56,7 @@ from configs.schema import EnvConfig
 from swbc.assist import AssistGains, BalanceAssist
 from swbc.core import RobotHandle, ShooterCommand, SkillController, StateBlob, expect_command
 from swbc.ik import LegIK, yaw_pitch_mat
-from swbc.kick_plan import hermite, min_jerk
+from swbc.kick_plan import hermite, min_jerk, phase_starts
 from swbc.robots import g1
 from swbc.scene import SceneInfo
 
@@ -93,12 +93,7 @@ class QSTiming:
     setdown: float = 0.40
 
     def starts(self) -> dict[str, float]:
-        t, out = 0.0, {}
-        for name in ("shift1", "step1", "shift2", "step2", "shift3", "back", "down", "follow", "setdown"):
-            out[name] = t
-            t += getattr(self, name)
-        out["end"] = t
-        return out
+        return phase_starts(self)
 
 
 @dataclass(frozen=True)
