@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import socket
 from collections.abc import Callable
@@ -19,16 +18,11 @@ HISTORY, FRAME = 4, 5
 
 
 def pool_hash(tensors: dict[str, np.ndarray]) -> str:
-    """The league pool's content hash (length-prefixed [name, dtype, shape] header, nbytes, bytes)."""
-    h = hashlib.sha256()
-    for name in sorted(tensors):
-        arr = np.ascontiguousarray(tensors[name])
-        header = json.dumps([name, arr.dtype.str, list(arr.shape)]).encode("utf-8")
-        h.update(len(header).to_bytes(8, "little"))
-        h.update(header)
-        h.update(arr.nbytes.to_bytes(8, "little"))
-        h.update(arr.tobytes())
-    return h.hexdigest()
+    """The league pool's own content hash: deploy/ re-implements it (the robot side must not import the
+    training stack), so the fixtures use the real one and the tests catch any drift between the two."""
+    from league.pool import weights_hash
+
+    return weights_hash(tensors)
 
 
 def actor_critic_tensors(n_actions: int, hidden: tuple[int, ...] = (16, 12), seed: int = 0,
