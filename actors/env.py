@@ -92,6 +92,7 @@ class EpisodeState:
     keeper_fell: bool = False
     max_torque_ratio: float = 0.0
     assist_impulse: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
+    assist_angular: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
     shooter_cmd: ShooterCommand = field(default_factory=lambda: ShooterCommand(0.0))
     keeper_cmd: KeeperCommand = field(default_factory=lambda: KeeperCommand("defer"))
     switches: int = 0
@@ -131,8 +132,10 @@ class EpisodeResult:
     decisions: int
     switches: int
     keeper_fell: bool
-    assist_impulse_g1: float
+    assist_impulse_g1: float             # ∫ |assist force| dt over the episode (N·s)
     assist_impulse_go2: float
+    assist_angular_impulse_g1: float     # ∫ |assist torque| dt over the episode (N·m·s)
+    assist_angular_impulse_go2: float
     max_torque_ratio: float
 
 
@@ -266,6 +269,7 @@ class PenaltyEnv(ParallelEnv):
             w = ctrl.assist_wrench()
             if w.any():
                 st.assist_impulse[name] += float(np.linalg.norm(w[:3])) * dt_ctrl
+                st.assist_angular[name] += float(np.linalg.norm(w[3:])) * dt_ctrl
         ball = self.scene.ball_qpos
         if self._fine_window():
             for _ in range(self._substeps):
@@ -475,7 +479,8 @@ class PenaltyEnv(ParallelEnv):
             crossing_z=cz, ball_speed=st.launch_speed, contact_speed=st.contact_speed, t_contact=st.t_contact,
             t_cross=st.t_cross, t_block=st.t_block, sim_steps=st.sim_steps, decisions=st.decision,
             switches=st.switches, keeper_fell=st.keeper_fell, assist_impulse_g1=st.assist_impulse["g1"],
-            assist_impulse_go2=st.assist_impulse["go2"], max_torque_ratio=st.max_torque_ratio)
+            assist_impulse_go2=st.assist_impulse["go2"], assist_angular_impulse_g1=st.assist_angular["g1"],
+            assist_angular_impulse_go2=st.assist_angular["go2"], max_torque_ratio=st.max_torque_ratio)
 
     def launch_ball(self, velocity: np.ndarray) -> None:
         """Scripted launch (tests, calibration): give the ball ``velocity`` now and mark it launched."""

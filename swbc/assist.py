@@ -51,8 +51,13 @@ class BalanceAssist:
         return self.max_force > 0.0
 
     def apply(self, data: mujoco.MjData, height: float, xy: np.ndarray | None = None,
-              yaw: float | None = None, feedforward: np.ndarray | None = None) -> np.ndarray:
-        """Compute the wrench toward (xy, height, upright, yaw), clip it, write it, and return it."""
+              yaw: float | None = None, feedforward: np.ndarray | None = None,
+              velocity: np.ndarray | None = None) -> np.ndarray:
+        """Compute the wrench toward (xy, height, upright, yaw), clip it, write it, and return it.
+
+        ``velocity`` is the target's own linear velocity (x, y, z): the damping acts on the velocity
+        error, so that a planned motion (a crouch, the run-up's CoM travel) is not braked by the assist.
+        """
         root = self.handle.root_body
         if not self.enabled:
             data.xfrc_applied[root] = 0.0
@@ -67,10 +72,11 @@ class BalanceAssist:
         mujoco.mju_quat2Mat(rot, quat)
         rot = rot.reshape(3, 3)
         ang = rot @ ang_local                       # free-joint angular velocity is in the body frame
+        v_err = (np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float)) - lin
         force = np.zeros(3)
-        force[2] = m * (g.kp_height * (height - pos[2]) - g.kd_height * lin[2])
+        force[2] = m * (g.kp_height * (height - pos[2]) + g.kd_height * v_err[2])
         if xy is not None and g.kp_xy > 0:
-            force[:2] = m * (g.kp_xy * (np.asarray(xy) - pos[:2]) - g.kd_xy * lin[:2])
+            force[:2] = m * (g.kp_xy * (np.asarray(xy) - pos[:2]) + g.kd_xy * v_err[:2])
         # Uprightness: rotate the body z axis toward world z.
         z_axis = rot[:, 2]
         tilt = np.cross(z_axis, np.array([0.0, 0.0, 1.0]))

@@ -117,7 +117,7 @@ def _run_shots(env, region: int, n: int, rng: np.random.Generator, reaction: int
     hw = cfg.pitch.region_half_width
     speed = cfg.launch.beta * cfg.launch.nominal_speed
     saves = falls = down = 0
-    impulse = 0.0
+    impulse = angular = 0.0
     cover = KeeperCommand("cover", float(centre))
     defer = KeeperCommand("defer")
     for _ in range(n):
@@ -138,13 +138,15 @@ def _run_shots(env, region: int, n: int, rng: np.random.Generator, reaction: int
         saves += res.outcome == "save"
         falls += bool(res.keeper_fell)
         impulse += res.assist_impulse_go2
+        angular += res.assist_angular_impulse_go2
         if after_s > 0:
             m, d = env.model, env.data
             for _ in range(int(round(after_s / (env._substeps * m.opt.timestep)))):
                 env.keeper.act(m, d)
                 mujoco.mj_step(m, d, nstep=env._substeps)
             down += _up_z(env) < 0.7
-    return {"rate": saves / n, "falls": falls / n, "down": down / n, "impulse": impulse / n}
+    return {"rate": saves / n, "falls": falls / n, "down": down / n, "impulse": impulse / n,
+            "angular": angular / n}
 
 
 def _geom_spans(env, gids: np.ndarray, y: float) -> bool:
@@ -212,6 +214,7 @@ def keeper_metrics(episodes: int, seed: int, cfg: EnvConfig, betas: tuple[float,
         "fall_rate": float(np.mean([v["falls"] for v in main.values()])),
         "down_after_rate": float(np.mean([v["down"] for v in main.values()])),
         "assist_impulse": float(np.mean([v["impulse"] for v in main.values()])),
+        "assist_angular_impulse": float(np.mean([v["angular"] for v in main.values()])),
         "defer_stands": _defer_stands(env, episodes, rng),
     }
     by_beta: dict[str, dict[str, float]] = {}

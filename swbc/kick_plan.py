@@ -81,7 +81,7 @@ class KickGeometry:
     setdown_dist: float = 0.12                       # where the kicking foot comes down, past the impact site
     pelvis_height: float = 0.70
     com_height: float = 0.62                         # LIPM height
-    aim_accel: float = 12.0                           # rad/s²: bound on how fast the swing can be re-aimed
+    aim_accel: float = 8.0                           # rad/s²: bound on how fast the swing can be re-aimed
     aim_rate: float = 4.0                            # rad/s: bound on the re-aiming rate
     yaw_trim: float = -0.006                            # rad: toe-face yaw offset at impact (calibration of
     #                                                  the ball direction against the face direction)

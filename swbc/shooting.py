@@ -11,17 +11,22 @@ the ball) and a right-foot toe kick whose impact point and approach direction fo
    a straight drive along the aim through the impact point (toe face level, yawed along the aim, its
    centre at the ball-centre height) and a follow-through. The aim reference follows the commanded aim
    at every tick, with bounded angular rate and acceleration (:attr:`KickGeometry.aim_accel`): the swing
-   can be re-aimed only as fast as a leg that is already swinging can be redirected, which is where the
-   commitment of a late revision comes from (no rule ignores a command);
+   can be re-aimed only as fast as a leg that is already swinging can be redirected, and its turning
+   has to be stopped by contact (a foot still turning sweeps the ball sideways). A revision that comes
+   too late is carried out only partly: that is where the commitment comes from (no rule ignores a
+   command). From the downswing on, the foot's target is corrected by its measured yaw and cross-line
+   errors, so that the toe face meets the ball square and centred;
 3. differential IK (:class:`swbc.ik.LegIK`) turns the plan into leg joint angles, with the pelvis on its
-   plan, so that the stance legs push the body toward the plan; the swing leg of the kick is solved from
-   the measured pelvis pose, so the foot goes where it should in the world even when the body sways;
+   plan and the CoM target pushed past the plan by the measured CoM error (:attr:`k_com_fb`), so that
+   the stance legs drive the body onto its CoM trajectory; the swing leg of the kick is solved from the
+   measured pelvis pose, so the foot goes where it should in the world even when the body sways;
 4. gravity (static contact-wrench split) and swing inertial feed-forward torques and the reference joint
    velocities are folded into the position targets, which are rate-limited to the joint speed limits
    (:data:`swbc.robots.g1.VELOCITY_LIMITS`) and written to the torque-limited position servos;
-5. a bounded balance assist (:class:`swbc.assist.BalanceAssist`) holds the pelvis toward its planned
-   pose (horizontal position, height, uprightness, yaw); it is reported every tick through
-   :meth:`assist_wrench` and summed by the env as assist impulse.
+5. a bounded balance assist (:class:`swbc.assist.BalanceAssist`) applies a torque about the pelvis toward
+   upright and facing the goal — no force (:data:`ASSIST_GAINS`); it is reported every tick through
+   :meth:`assist_wrench` and summed by the env as assist (angular) impulse. Without it the G1 falls in
+   its second step.
 """
 
 from __future__ import annotations
@@ -53,11 +58,13 @@ _LEGS = slice(0, 12)
 _EYE = np.eye(3)
 _TOE_Z = float(TOE_OFFSET[2])
 
-#: Assist gains (per kg): a pelvis-pose hold toward the planned pelvis. The wrench is held for a whole
-#: 20 ms control tick, so the damping stays well inside the discrete-time stability bound
-#: (kd·dt / effective mass or inertia < 1).
-ASSIST_GAINS = AssistGains(kp_height=200.0, kd_height=15.0, kp_xy=120.0, kd_xy=4.0,
-                           kp_tilt=40.0, kd_tilt=0.4, kp_yaw=4.0, kd_yaw=0.25)
+#: Assist gains (per kg): uprightness and yaw of the pelvis only — no force. The CoM is tracked by the
+#: legs themselves (:attr:`ShootingSWBC.k_com_fb`); the G1 still needs a bounded torque about its pelvis
+#: to keep its trunk upright through the run-up and kick (without it, it falls in the second step). The
+#: wrench is held for a whole 20 ms control tick, so the damping stays well inside the discrete-time
+#: stability bound (kd·dt / effective inertia < 1).
+ASSIST_GAINS = AssistGains(kp_height=0.0, kd_height=0.0, kp_xy=0.0, kd_xy=0.0,
+                           kp_tilt=20.0, kd_tilt=0.2, kp_yaw=4.0, kd_yaw=0.25)
 
 
 def _yaw_of(mat: np.ndarray) -> float:
@@ -98,7 +105,10 @@ class ShootingSWBC(SkillController):
         self.k_id = 1.0                     # weight of the swing-leg inertial feed-forward
         self.kd_ff = 1.0                    # weight of the reference-velocity term kd·q̇_ref/kp
         self.k_yaw_fb = 1.5                 # kicking-foot yaw feedback gain (downswing on)
+        self.k_com_fb = 2.0                 # CoM error feedback gain through the leg IK
+        self.k_lat_fb = 1.0                 # kicking-foot lateral (across the aim) feedback gain (downswing on)
         self._foot_yaw = 0.0                # measured kicking-foot yaw, refreshed every tick
+        self._foot_pos = np.zeros(3)        # measured kicking-foot site position, refreshed every tick
         self._t_touch = {1: int(round(self.starts["shift2"] / self.dt)),
                          0: int(round(self.starts["shift3"] / self.dt))}
         self._init_state()
@@ -181,15 +191,25 @@ class ShootingSWBC(SkillController):
 
     # ------------------------------------------------------------------ aim reference
     def _steer(self) -> None:
-        """Move the aim reference one tick toward the commanded aim, rate- and acceleration-bounded
-        (the fastest stop-on-target motion under those bounds)."""
+        """Move the aim reference one tick toward the commanded aim, rate- and acceleration-bounded.
+
+        Two limits on the reference's angular velocity: it can still stop on the target (discrete-time
+        braking distance, so it does not overshoot), and until the nominal contact it can still stop by
+        contact (a strike with the swing still turning sweeps the ball sideways). A revision that comes
+        too late is therefore carried out only partly, and the swing arrives at the ball turned as far
+        as the bounds allowed, not turning."""
         g, dt = self.geom, self.dt
         if self.tick == 0:
             self.aim_ref, self.aim_vel = self.aim(), 0.0
             return
         e = _wrap(self.aim() - self.aim_ref)
-        v_des = math.copysign(min(math.sqrt(2.0 * g.aim_accel * abs(e)), g.aim_rate, abs(e) / dt), e)
-        dv = min(max(v_des - self.aim_vel, -g.aim_accel * dt), g.aim_accel * dt)
+        adt = g.aim_accel * dt
+        # largest speed n·a·dt whose tick-by-tick braking (n−1 + n−2 + … ) a·dt² covers at most |e|
+        v_stop = adt * (math.sqrt(0.25 + 2.0 * abs(e) / (adt * dt)) - 0.5)
+        ticks_left = (self.starts["follow"] - self.tick * dt) / dt - 1.0
+        v_contact = adt * max(ticks_left, 0.0) if ticks_left > -1.0 else math.inf
+        v_des = math.copysign(min(v_stop, g.aim_rate, abs(e) / dt, v_contact), e)
+        dv = min(max(v_des - self.aim_vel, -adt), adt)
         self.aim_vel += dv
         self.aim_ref += self.aim_vel * dt
 
@@ -234,6 +254,10 @@ class ShootingSWBC(SkillController):
             s, z, _, _ = self._kick_profile(t)
             p = imp + s * u
             p[2] = z
+            # a swing that lags across the line strikes the ball off the toe face's centre: correct the
+            # target by the measured cross-line error of this tick (the same feedback as the yaw's)
+            n = np.array([-u[1], u[0], 0.0])
+            p = p + self.k_lat_fb * float(np.dot(p - self._foot_pos, n)) * n
             # the foot's yaw lags and overshoots in the fast swing: correct the target by the measured
             # yaw error of this tick (proportional feedback on the world foot yaw)
             face = a + self.geom.yaw_trim
@@ -280,6 +304,7 @@ class ShootingSWBC(SkillController):
         self._steer()
         sites = self._sites(model)
         self._foot_yaw = _yaw_of(data.site_xmat[sites[1]].reshape(3, 3))
+        self._foot_pos = data.site_xpos[sites[1]].copy()
         # touchdowns: latch where the foot actually landed; re-plan the CoM from its planned state
         for side in (1, 0):
             if self.tick == self._t_touch[side]:
@@ -292,6 +317,10 @@ class ShootingSWBC(SkillController):
         s_h, _ = min_jerk(t / max(self.timing.shift1, 1e-6))
         height = (1 - s_h) * self.height0 + s_h * self.geom.pelvis_height
         com = self.plan.com_at(t)
+        if self.k_com_fb > 0:
+            # CoM feedback through the legs: aim the whole-body IK past the plan by the measured CoM error
+            com_meas = data.subtree_com[root][:2]
+            com = com + self.k_com_fb * (com - com_meas)
         left = self.plan.step_foot(0, t)
         right = self.plan.step_foot(1, t)
         l_pose = (left[0], yaw_pitch_mat(left[1]))
@@ -311,6 +340,7 @@ class ShootingSWBC(SkillController):
             self.ik.set_pose(base, _EYE, q_ref)
         else:
             self.q_sw = q.copy()
+        base_vel = (base - self.base_ik) / self.dt if self.tick > 0 else np.zeros(3)
         qd = (q_ref - self.q_ref) / self.dt if self.tick > 0 else np.zeros_like(q)
         qdd = (qd - self.qd_prev) / self.dt if self.tick > 1 else np.zeros_like(q)
         self.qd_prev = qd
@@ -328,7 +358,7 @@ class ShootingSWBC(SkillController):
         self.targets = np.clip(new, self.lo, self.hi)
         data.ctrl[self.handle.actuator_ids] = self.targets
         if self.assist.enabled:
-            self.assist.apply(data, height=float(base[2]), xy=base[:2], yaw=0.0)
+            self.assist.apply(data, height=float(base[2]), xy=base[:2], yaw=0.0, velocity=base_vel)
         else:
             self.assist.clear(data)
         self.tick += 1

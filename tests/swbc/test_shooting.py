@@ -73,10 +73,13 @@ def test_fixed_command_hits_the_commanded_region(fixed_results) -> None:
 
 
 def test_assist_stays_inside_its_bound_and_is_reported(fixed_results) -> None:
+    """The G1's assist is a pelvis torque only (the legs track the CoM): its force impulse is zero, its
+    angular impulse is reported and stays inside the torque bound (0.3 × weight × 0.5 m lever)."""
     bound = 0.3 * EnvConfig().robots.mass_scale * 33.341 * 9.81
     for rs in fixed_results.values():
         for r in rs:
-            assert 0.0 < r.assist_impulse_g1 <= bound * r.sim_steps * 0.002 + 1e-6
+            assert r.assist_impulse_g1 == 0.0
+            assert 0.0 < r.assist_angular_impulse_g1 <= 0.5 * bound * r.sim_steps * 0.002 + 1e-6
 
 
 def test_state_blob_is_plain_copies() -> None:
@@ -170,6 +173,40 @@ def test_command_revision_early_lands_late_does_not() -> None:
                 env.step_commands(ShooterCommand(CENTERS[1]))
             out.append(env.result().side == 1)
     assert sum(early) >= 2 and sum(late) <= 1, (early, late)
+
+
+def test_revision_curve_falls_monotonically_with_the_lead() -> None:
+    """Switching later never lands more often: per seed, the ball's landing point moves monotonically from
+    the new region back to the old one as the switch comes closer to contact (no late bump)."""
+    from swbc.check_shooter import _cfg as check_cfg
+
+    env = PenaltyEnv(check_cfg(_cfg()))
+    dt = 1.0 / env.cfg.timing.control_hz
+    leads = (0.6, 0.4, 0.32, 0.26, 0.2, 0.14, 0.1, 0.05)
+    for seed in (210, 211):
+        env.reset(seed=seed)
+        snaps = []
+        while env.agents:
+            snaps.append(env.snapshot())
+            env.step_commands(ShooterCommand(CENTERS[0]), KeeperCommand("defer"))
+        tc = env.result().t_contact
+        ys = []
+        for lead in leads:
+            env.restore(snaps[int(round((tc - lead) / dt))])
+            while env.agents:
+                env.step_commands(ShooterCommand(CENTERS[1]))
+            res = env.result()
+            assert math.isfinite(res.crossing_y), (seed, lead, res.outcome)
+            ys.append(res.crossing_y)
+        # the region-1 end of the curve lands in region 1, the late end in region 0
+        assert CENTERS[1] - 0.35 <= ys[0] <= CENTERS[1] + 0.35, ys
+        assert ys[-1] < CENTERS[0] + 0.35, ys
+        # landing in the new region never comes back once lost (no late bump) ...
+        lands = [abs(y - CENTERS[1]) <= 0.35 for y in ys]
+        assert lands == sorted(lands, reverse=True), (seed, ys)
+        # ... and the landing point falls with the lead up to the shot-to-shot scatter of a fixed command
+        # (sd ≈ 0.1 m) where the swing had finished turning; the old late bump was a 1–2 m jump
+        assert all(b <= a + 0.25 for a, b in zip(ys, ys[1:], strict=False)), (seed, ys)
 
 
 def test_revision_is_followed_until_contact() -> None:
