@@ -1,10 +1,12 @@
 """Acceptance check of both S-WBCs on seeded episodes with start-pose jitter.
 
     python -m swbc.check --episodes N [--seed S] [--shooter reference|quasistatic] [--config FILE] [--json]
+                         [--figure revision.png]
 
 Prints ``shooter`` (:func:`swbc.check_shooter.shooter_metrics`), ``keeper``
 (:func:`swbc.check_keeper.keeper_metrics`) and ``max_torque_ratio`` (the largest |actuator force| / limit
-seen by either robot). Progress goes to stderr.
+seen by either robot). Progress goes to stderr. ``--figure`` also draws the shooter's revision-success
+curve (success vs the lead of the switch, with the commitment lead and the acceptance bounds) as a PNG.
 """
 
 from __future__ import annotations
@@ -30,6 +32,33 @@ def _clean(v):
     return v
 
 
+def revision_figure(shooter: dict, path: str, episodes: int | None = None) -> None:
+    """Revision success vs lead (s before the nominal contact), with the acceptance bounds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curve = sorted((float(k), v) for k, v in shooter["revision_success"].items() if v is not None)
+    fig, ax = plt.subplots(figsize=(6.0, 3.6), dpi=120)
+    ax.plot([c[0] for c in curve], [c[1] for c in curve], "o-", color="tab:blue", label="revision success")
+    ax.plot([0.6], [0.8], "v", color="tab:green", label="≥ 0.8 at 0.6 s")
+    ax.plot([0.05], [0.2], "^", color="tab:red", label="≤ 0.2 at 0.05 s")
+    lead = shooter.get("commitment_lead_s")
+    if lead is not None:
+        ax.axvline(lead, color="k", ls="--", lw=1, label=f"commitment lead {lead:.2f} s")
+    ax.axvspan(0.2, 0.4, color="0.5", alpha=0.12, label="human-like 0.2–0.4 s")
+    ax.set_xlim(1.05, 0.0)
+    ax.set_ylim(-0.03, 1.05)
+    ax.set_xlabel("lead of the switch before nominal contact (s)")
+    ax.set_ylabel("lands in the new region")
+    ax.set_title("G1 ShootingSWBC: revising the aim" + (f" (N = {episodes} per lead)" if episodes else ""))
+    ax.legend(loc="lower left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m swbc.check", description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=100, help="episodes per cell")
@@ -38,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="shooter design (default: the config's)")
     ap.add_argument("--config", default=None)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--figure", default=None, help="PNG path for the revision-success curve")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
     if args.episodes < 1:
@@ -60,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
            "max_torque_ratio": max(float(shooter["max_torque_ratio"]), float(keeper["max_torque_ratio"])),
            "wall_s": round(time.perf_counter() - t0, 1)}
     out = _clean(out)
+    if args.figure:
+        revision_figure(out["shooter"], args.figure, args.episodes)
     if args.json:
         print(json.dumps(out))
     else:
