@@ -2,7 +2,8 @@
 
 A skill trained elsewhere (Isaac Lab, mjlab, or later by this project) replaces a reference controller by
 config: ``env.skills.shooter: policy`` with ``env.skills.shooter_policy: path/to/manifest.json`` (likewise
-``keeper``). The network runs in numpy only; its weights are a safetensors file, loaded without pickle.
+``keeper``). The network runs in numpy only; its weights are a safetensors file (loaded without pickle) or an
+ONNX file of an MLP.
 
 Manifest (JSON, parsed strictly: an unknown, missing or ill-typed key raises :class:`ManifestError`, one
 line naming the manifest file and the dotted key)::
@@ -15,6 +16,7 @@ line naming the manifest file and the dotted key)::
                   "sha256": "<64 hex digits of the file>"},  # verified before loading
       "network": {"layers": [["l0.weight", "l0.bias", "elu"],   # tensor names in the weights file;
                              ["l1.weight", "l1.bias", "identity"]]},  # bias may be null
+                 # or, for an ONNX file (weights.file: policy.onnx): {"format": "onnx"}
       "observation": {
         "terms": [{"name": "base_ang_vel", "scale": 0.25},      # scale: a number or one per entry
                   {"name": "projected_gravity"},
@@ -34,6 +36,12 @@ line naming the manifest file and the dotted key)::
       },
       "metadata": {...}                     # optional, free-form, not interpreted
     }
+
+An ONNX network (``"network": {"format": "onnx"}``) is read by :mod:`swbc.onnx_mlp`: a chain of ``Gemm`` /
+``MatMul``(+``Add``) and ``Relu`` / ``Tanh`` / ``Elu`` nodes, such as ``torch.onnx.export`` writes for an
+``nn.Sequential`` MLP (Isaac Lab, rsl_rl), with any constant ``Sub``/``Div``/``Mul``/``Add`` (a baked-in
+normaliser) folded into its neighbouring layer; any other graph is refused when the manifest loads. The
+normalizer's tensor names, if the manifest gives one, then name the graph's initializers.
 
 Layers are dense, ``y = act(W x + b)`` with ``W`` of shape (out, in) (the ``torch.nn.Linear`` layout);
 activations ``tanh``, ``elu`` (α = 1), ``relu``, ``identity``. The first layer's input size must equal the
@@ -99,6 +107,7 @@ from swbc.core import (
     StateBlob,
     expect_command,
 )
+from swbc.onnx_mlp import OnnxGraphError, read_onnx_mlp
 from swbc.robots import ROBOTS
 
 #: The manifest format this module reads and writes.
@@ -368,10 +377,24 @@ def load_manifest(path: str | Path) -> PolicySpec:
     actual = _sha256(wpath)
     if actual != digest:
         raise p.fail("weights.sha256", f"{wpath.name} has sha256 {actual}, the manifest says {digest}")
-    try:
-        tensors = load_file(str(wpath))
-    except (SafetensorError, OSError, ValueError, TypeError) as err:
-        raise p.fail("weights.file", f"{wpath.name} is not a readable safetensors file: {err}") from None
+    net = p.mapping(top["network"], "network", (), ("layers", "format"))
+    fmt = p.string(net.get("format", "safetensors"), "network.format", ("safetensors", "onnx"))
+    onnx_layers: list[tuple[np.ndarray, np.ndarray, str]] = []
+    if fmt == "onnx":
+        if "layers" in net:
+            raise p.fail("network.layers", "an ONNX network takes its layers from the graph; remove this key")
+        try:
+            onnx_layers, tensors = read_onnx_mlp(wpath)
+        except OnnxGraphError as err:
+            raise p.fail("weights.file", f"{wpath.name}: {err}") from None
+    else:
+        if "layers" not in net:
+            hint = " (for an ONNX file set network.format: onnx)" if wpath.suffix.lower() == ".onnx" else ""
+            raise p.fail("network.layers", f"missing (required for safetensors weights){hint}")
+        try:
+            tensors = load_file(str(wpath))
+        except (SafetensorError, OSError, ValueError, TypeError) as err:
+            raise p.fail("weights.file", f"{wpath.name} is not a readable safetensors file: {err}") from None
 
     obs_mean = obs_var = None
     eps = 1e-8
@@ -388,10 +411,16 @@ def load_manifest(path: str | Path) -> PolicySpec:
         if np.any(obs_var + eps <= 0):
             raise p.fail("observation.normalizer.var", "var + epsilon must be > 0 everywhere")
 
-    net = p.mapping(top["network"], "network", ("layers",))
     layers: list[DenseLayer] = []
     width = obs_size
-    for i, entry in enumerate(p.items(net["layers"], "network.layers")):
+    for i, (w, b, activation) in enumerate(onnx_layers):
+        if w.shape[1] != width:
+            source = "the observation size of observation.terms" if i == 0 else f"the output of layer {i - 1}"
+            raise p.fail("weights.file", f"{wpath.name}: ONNX layer {i} takes {w.shape[1]} inputs, which does "
+                                         f"not match {source} ({width})")
+        layers.append(DenseLayer(w, b, activation))
+        width = w.shape[0]
+    for i, entry in enumerate(p.items(net["layers"], "network.layers") if fmt == "safetensors" else ()):
         key = f"network.layers[{i}]"
         if not isinstance(entry, list) or len(entry) != 3:
             raise p.fail(key, f"expected [weight, bias, activation], got {entry!r}")
@@ -410,7 +439,7 @@ def load_manifest(path: str | Path) -> PolicySpec:
         layers.append(DenseLayer(w, b, activation))
         width = w.shape[0]
     if width != nj:
-        raise p.fail(f"network.layers[{len(layers) - 1}][0]",
+        raise p.fail(f"network.layers[{len(layers) - 1}][0]" if fmt == "safetensors" else "weights.file",
                      f"the network outputs {width} values but action.joints has {nj}")
 
     return PolicySpec(path=path, robot=robot, control_hz=control_hz, terms=tuple(terms), obs_mean=obs_mean,
