@@ -161,9 +161,12 @@ def training_dynamics_figure(metrics: Sequence[Mapping[str, Any]], out_png: str 
         ax = flat[i]
         panel(ax, "NashConv and pool size", "NashConv")
         handles = []
-        if _plot(ax, *series(rows, "nashconv"), "0.15", "NashConv"):
+        nx, ny = series(rows, "nashconv")
+        if _plot(ax, nx, ny, "0.15", "NashConv"):
             handles += ax.get_lines()[-1:]
-            ax.set_ylim(bottom=0)
+            # an LP solve leaves NashConv at ~1e-17 where it is zero: keep the axis on a readable scale
+            finite = ny[np.isfinite(ny)]
+            ax.set_ylim(0, max(float(finite.max()) * 1.1 if finite.size else 0.0, 0.05))
         else:
             _empty(ax, "nashconv")
         if _has(rows, "pool_initiator", "pool_responder"):
