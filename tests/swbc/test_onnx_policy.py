@@ -15,8 +15,15 @@ import torch
 from onnx import TensorProto, helper, numpy_helper
 
 from swbc.onnx_mlp import OnnxGraphError, read_onnx_mlp
-from swbc.policy import DEMO_OBSERVATION, ManifestError, PolicySWBC, export_policy_manifest, load_manifest
-from swbc.policy import mlp_forward, term_size
+from swbc.policy import (
+    DEMO_OBSERVATION,
+    ManifestError,
+    PolicySWBC,
+    export_policy_manifest,
+    load_manifest,
+    mlp_forward,
+    term_size,
+)
 from swbc.robots import go2
 
 
