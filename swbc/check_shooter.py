@@ -93,6 +93,7 @@ def shooter_metrics(episodes: int, seed: int, cfg: EnvConfig) -> dict:
     k = len(centers)
     env = PenaltyEnv(_cfg(cfg))
     dec_dt = 1.0 / cfg.timing.control_hz
+    t_start = time.perf_counter()
 
     hits = {str(r): 0 for r in range(k)}
     falls = 0
@@ -122,7 +123,8 @@ def shooter_metrics(episodes: int, seed: int, cfg: EnvConfig) -> dict:
                 rev_n[ell] += 1
                 rev_hits[ell] += int(_branch(env, snaps[j], centers[new]) == new)
         if (i + 1) % max(1, episodes // 10) == 0 or i + 1 == episodes:
-            print(f"[check] shooter {i + 1}/{episodes} episodes, {sum(walls):.0f} s", file=sys.stderr)
+            print(f"[check] shooter {i + 1}/{episodes} episodes (with their revision branches), "
+                  f"{time.perf_counter() - t_start:.0f} s", file=sys.stderr)
 
     contact, launch = {}, {}
     for beta in BETAS:
