@@ -196,6 +196,10 @@ class LearnerConfig:
     epochs: int = _f(4, "optimisation epochs per batch")
     minibatches: int = _f(4, "minibatches per epoch")
     hidden: tuple[int, ...] = _f((64, 64), "MLP hidden sizes")
+    responder_defer_bias: float = _f(0.0, "initial logit bias of the responder's defer action (an exploration "
+                                          "prior): a uniform first policy covers at nearly every decision, so "
+                                          "it almost never defers until the kick is readable; +3 defers with "
+                                          "p ≈ 0.9 per decision")
     normalize_obs: bool = _f(True, "running observation normalisation")
     normalize_adv: bool = _f(True, "per-batch advantage normalisation")
     estimator_hidden: tuple[int, ...] = _f((64, 64), "intent-estimator f_ω MLP hidden sizes")
@@ -221,6 +225,8 @@ class LearnerConfig:
         check(0 < self.clip < 1, "clip", "must be in (0, 1)")
         check(self.value_clip >= 0, "value_clip", "must be >= 0")
         check(self.entropy_coef >= 0, "entropy_coef", "must be >= 0")
+        check(math.isfinite(self.responder_defer_bias) and abs(self.responder_defer_bias) <= 20,
+              "responder_defer_bias", "must be a finite logit within ±20")
         check(self.epochs >= 1, "epochs", "must be >= 1")
         check(self.minibatches >= 1, "minibatches", "must be >= 1")
         check(len(self.hidden) >= 1 and all(h > 0 for h in self.hidden), "hidden", "needs positive sizes")

@@ -90,6 +90,8 @@ class LeagueTrainer:
         self.counters = counters
         self.learners = {role: PPOLearner(specs[role], cfg.learner, total_updates=cfg.league.iterations,
                                           seed=derive_seed(cfg.seed, 1, i)) for i, role in enumerate(ROLES)}
+        if cfg.learner.responder_defer_bias:
+            self.learners["responder"].bias_action(0, cfg.learner.responder_defer_bias)     # 0 = defer
         self._cache: dict[tuple[str, int], Weights] = {}
         self.report = IterationReport()
 

@@ -91,6 +91,13 @@ class PPOLearner(Learner):
         self.version = 0
         self.num_updates = 0
 
+    def bias_action(self, action: int, logit: float) -> None:
+        """Set the actor's output bias for ``action`` (an initial exploration prior; call before training)."""
+        if not 0 <= action < self.spec.n_actions:
+            raise ValueError(f"action must be in [0, {self.spec.n_actions}), got {action}")
+        with torch.no_grad():
+            self.model.actor[-1].bias[action] = float(logit)
+
     # ------------------------------------------------------------------------------------------- Learner
     def update(self, batch: TrajectoryBatch) -> dict[str, float]:
         cfg = self.cfg

@@ -22,6 +22,7 @@ def test_defaults_are_the_paper_numbers():
     ("env.timing.physics_dt=0.003", "env.timing.physics_dt"),
     ("env.nonsense=1", "env.nonsense"),
     ("learner.lr=fast", "learner.lr"),
+    ("learner.responder_defer_bias=50", "learner.responder_defer_bias"),
     ("league.meta_solver=best", "league.meta_solver"),
 ])
 def test_bad_values_name_the_key(override, key):

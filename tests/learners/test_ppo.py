@@ -215,3 +215,27 @@ def test_observation_normaliser():
     np.testing.assert_array_equal(twin.normalize(x), z)
     with pytest.raises(ValueError):
         norm.update(np.zeros((2, 4)))
+
+
+def test_bias_action_sets_the_initial_preference_and_travels_with_the_weights():
+    learner = PPOLearner(SPEC, CFG, total_updates=1, seed=0)
+    learner.bias_action(0, 3.0)
+    obs = np.random.default_rng(0).normal(size=(256, *SPEC.obs_shape)).astype(np.float32)
+    p = TorchPolicy(SPEC, learner.weights()).probs(obs)[:, 0]
+    want = np.exp(3.0) / (np.exp(3.0) + 2.0)              # the other two logits start near 0 (gain 0.01)
+    assert abs(float(p.mean()) - want) < 0.03
+    with pytest.raises(ValueError, match="action must be in"):
+        learner.bias_action(3, 1.0)
+
+
+def test_league_trainer_applies_the_responder_defer_bias():
+    from configs.loader import load
+    from configs.schema import RunConfig
+    from league.trainer import LeagueTrainer
+
+    cfg = load(RunConfig, "configs/smoke.yaml", ["learner.responder_defer_bias=2.5"])
+    specs = {"initiator": PolicySpec(obs_shape=(2, 3), n_actions=2),
+             "responder": PolicySpec(obs_shape=(2, 3), n_actions=3)}
+    trainer = LeagueTrainer(cfg, specs, pool=None, group=None, counters=None)
+    assert float(trainer.learners["responder"].model.actor[-1].bias.detach()[0]) == 2.5
+    assert float(trainer.learners["initiator"].model.actor[-1].bias.detach().abs().max()) == 0.0
