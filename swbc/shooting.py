@@ -32,14 +32,13 @@ the ball) and a right-foot toe kick whose impact point and approach direction fo
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import mujoco
 import numpy as np
 
 from configs.schema import EnvConfig
 from swbc.assist import AssistGains, BalanceAssist
-from swbc.core import RobotHandle, ShooterCommand, SkillController, StateBlob, expect_command
+from swbc.core import RobotHandle, ShooterSkill, StateBlob
 from swbc.ik import LegIK, yaw_pitch_mat
 from swbc.kick_plan import (
     TOE_OFFSET,
@@ -75,7 +74,7 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-class ShootingSWBC(SkillController):
+class ShootingSWBC(ShooterSkill):
     """Run-up and aimed right-foot kick; see the module docstring."""
 
     def __init__(self, handle: RobotHandle, cfg: EnvConfig, scene: SceneInfo,
@@ -175,12 +174,6 @@ class ShootingSWBC(SkillController):
         self.targets = data.ctrl[self.handle.actuator_ids].copy()
         self.swing_p = self.plan.anchor[1].copy()
         self.assist.clear(data)
-
-    def set_command(self, command: Any) -> None:
-        self.target_y = float(expect_command(command, ShooterCommand, "shooter").target_y)
-
-    def assist_wrench(self) -> np.ndarray:
-        return self.assist.wrench()
 
     def info(self) -> dict[str, float]:
         return {"t": self.tick * self.dt, "aim": self.aim(), "aim_ref": self.aim_ref}

@@ -47,14 +47,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import mujoco
 import numpy as np
 
 from configs.schema import EnvConfig
 from swbc.assist import AssistGains, BalanceAssist
-from swbc.core import RobotHandle, ShooterCommand, SkillController, StateBlob, expect_command
+from swbc.core import RobotHandle, ShooterSkill, StateBlob
 from swbc.ik import LegIK, yaw_pitch_mat
 from swbc.kick_plan import hermite, min_jerk, phase_starts
 from swbc.robots import g1
@@ -128,7 +127,7 @@ def _rot2(yaw: float, v: tuple[float, float] | np.ndarray) -> np.ndarray:
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
-class QuasiStaticShooter(SkillController):
+class QuasiStaticShooter(ShooterSkill):
     """Quasi-static two-step run-up and aimed toe kick; see the module docstring."""
 
     def __init__(self, handle: RobotHandle, cfg: EnvConfig, scene: SceneInfo,
@@ -229,12 +228,6 @@ class QuasiStaticShooter(SkillController):
         self.q_prev = self.q_ik.copy()
         self.targets = data.ctrl[self.handle.actuator_ids].copy()
         self.assist.clear(data)
-
-    def set_command(self, command: Any) -> None:
-        self.target_y = float(expect_command(command, ShooterCommand, "shooter").target_y)
-
-    def assist_wrench(self) -> np.ndarray:
-        return self.assist.wrench()
 
     def info(self) -> dict[str, float]:
         return {"t": self.tick * self.dt, "aim": self.aim(), "psi": self.psi}
