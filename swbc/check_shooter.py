@@ -92,7 +92,7 @@ def shooter_metrics(episodes: int, seed: int, cfg: EnvConfig) -> dict:
     centers = list(cfg.pitch.region_centers)
     k = len(centers)
     env = PenaltyEnv(_cfg(cfg))
-    dec_dt = 1.0 / cfg.timing.control_hz
+    tick_dt = 1.0 / cfg.timing.control_hz
     t_start = time.perf_counter()
 
     hits = {str(r): 0 for r in range(k)}
@@ -117,7 +117,7 @@ def shooter_metrics(episodes: int, seed: int, cfg: EnvConfig) -> dict:
                 continue
             new = (r + 1) % k
             for ell in leads:
-                j = int(round((res.t_contact - ell) / dec_dt))
+                j = int(round((res.t_contact - ell) / tick_dt))
                 if j < 0 or j >= len(snaps):
                     continue
                 rev_n[ell] += 1
