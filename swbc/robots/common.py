@@ -102,6 +102,19 @@ def new_spec() -> mujoco.MjSpec:
     return spec
 
 
+def floating_root(spec: mujoco.MjSpec | None, name: str, joint: str, pos: Sequence[float], yaw: float,
+                  inertial: Inertial, mass_scale: float) -> tuple[mujoco.MjSpec, mujoco.MjsBody]:
+    """A robot's root body with a free joint, at ``pos`` turned by ``yaw`` about z, in ``spec``'s worldbody
+    (a new :func:`new_spec` when ``spec`` is None); returns (spec, root body)."""
+    if spec is None:
+        spec = new_spec()
+    if len(pos) != 3:
+        raise ValueError(f"pos must have 3 entries, got {len(pos)}")
+    root = add_body(spec.worldbody, name, pos, yaw_quat(yaw), inertial, mass_scale)
+    root.add_freejoint(name=joint)
+    return spec, root
+
+
 def add_body(parent: mujoco.MjsBody, name: str, pos: Sequence[float], quat: Sequence[float] | None,
              inertial: Inertial, mass_scale: float) -> mujoco.MjsBody:
     """Add a child body with an explicit inertial; mass and inertia are multiplied by ``mass_scale``."""

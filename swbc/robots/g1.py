@@ -372,13 +372,8 @@ def build(spec: mujoco.MjSpec | None = None, *, params: RobotParams = DEFAULT_PA
     and the soles' sliding friction. With ``spec=None`` a new spec with a ground plane, 2 ms timestep
     and implicitfast integrator is made, so the robot can be simulated alone.
     """
-    if spec is None:
-        spec = common.new_spec()
-    if len(pos) != 3:
-        raise ValueError(f"pos must have 3 entries, got {len(pos)}")
     ms = params.mass_scale
-    root = common.add_body(spec.worldbody, ROOT_BODY, pos, common.yaw_quat(yaw), _PELVIS_INERTIAL, ms)
-    root.add_freejoint(name=FREE_JOINT)
+    spec, root = common.floating_root(spec, ROOT_BODY, FREE_JOINT, pos, yaw, _PELVIS_INERTIAL, ms)
     common.add_shape(root, _PELVIS_COLLISION, name="pelvis_collision", collide=True, rgba=_COLLISION_RGBA)
     common.add_shape(root, Shape(G.mjGEOM_CAPSULE, (0.055,), fromto=(0.0, -0.075, -0.075, 0.0, 0.075, -0.075)),
                      collide=False, rgba=_DARK)

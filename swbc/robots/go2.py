@@ -148,13 +148,8 @@ def build(spec: mujoco.MjSpec | None = None, *, params: RobotParams = DEFAULT_PA
     and the feet's sliding friction. With ``spec=None`` a new spec with a ground plane, 2 ms timestep
     and implicitfast integrator is made, so the robot can be simulated alone.
     """
-    if spec is None:
-        spec = common.new_spec()
-    if len(pos) != 3:
-        raise ValueError(f"pos must have 3 entries, got {len(pos)}")
     ms = params.mass_scale
-    base = common.add_body(spec.worldbody, ROOT_BODY, pos, common.yaw_quat(yaw), _BASE_INERTIAL, ms)
-    base.add_freejoint(name=FREE_JOINT)
+    spec, base = common.floating_root(spec, ROOT_BODY, FREE_JOINT, pos, yaw, _BASE_INERTIAL, ms)
     base_shapes = [
         ("go2_trunk", Shape(G.mjGEOM_BOX, (0.1881, 0.04675, 0.057)), _LIGHT),
         ("go2_head_upper", Shape(G.mjGEOM_CYLINDER, (0.05, 0.045), (0.285, 0.0, 0.01)), _LIGHT),
