@@ -119,33 +119,23 @@ def training_dynamics_figure(metrics: Sequence[Mapping[str, Any]], out_png: str 
         ax.grid(True, alpha=0.3)
         ax.tick_params(labelsize=8)
 
-    ax = flat[0]
-    panel(ax, "live save rate", "save rate")
-    if _plot(ax, *series(rows, "live_save_rate"), _RESP_COLOR):
-        ax.set_ylim(-0.03, 1.03)
-    else:
-        _empty(ax, "live_save_rate")
-
-    ax = flat[1]
-    panel(ax, "initiator switches per episode", "switches / episode")
-    if _plot(ax, *series(rows, "switches_per_episode"), _INIT_COLOR):
-        ax.set_ylim(bottom=0)
-    else:
-        _empty(ax, "switches_per_episode")
-
-    ax = flat[2]
-    panel(ax, "responder action std", "std of responder action")
-    if _plot(ax, *series(rows, "responder_action_std"), _RESP_COLOR):
-        ax.set_ylim(bottom=0)
-    else:
-        _empty(ax, "responder_action_std")
-
-    ax = flat[3]
-    panel(ax, "save rate vs frozen archive", "save rate")
-    if _plot(ax, *series(rows, "save_rate_vs_archive"), _ARCHIVE_COLOR):
-        ax.set_ylim(-0.03, 1.03)
-    else:
-        _empty(ax, "archive evaluations")
+    # the four single-series panels: (key, title, y label, colour, y limits (None: from 0), empty-panel note)
+    rate = (-0.03, 1.03)
+    singles = (("live_save_rate", "live save rate", "save rate", _RESP_COLOR, rate, "live_save_rate"),
+               ("switches_per_episode", "initiator switches per episode", "switches / episode", _INIT_COLOR, None,
+                "switches_per_episode"),
+               ("responder_action_std", "responder action std", "std of responder action", _RESP_COLOR, None,
+                "responder_action_std"),
+               ("save_rate_vs_archive", "save rate vs frozen archive", "save rate", _ARCHIVE_COLOR, rate,
+                "archive evaluations"))
+    for ax, (key, name, ylabel, color, ylim, note) in zip(flat, singles, strict=False):
+        panel(ax, name, ylabel)
+        if not _plot(ax, *series(rows, key), color):
+            _empty(ax, note)
+        elif ylim is None:
+            ax.set_ylim(bottom=0)
+        else:
+            ax.set_ylim(*ylim)
 
     i = 4
     if extra_entropy:
