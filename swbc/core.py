@@ -128,6 +128,13 @@ class SkillController(ABC):
         """Small scalar telemetry (phase, etc.) for logging."""
         return {}
 
+    def committed(self) -> bool:
+        """True while no new command can change what the body does: the physics has taken over (a
+        keeper in a ballistic dive, a shooter after ball contact). The skill still accepts commands;
+        this only reports that they cannot act yet. The env puts it in the observations and the
+        learners mask such decisions out of the policy loss. Default: never committed."""
+        return False
+
 
 class ShooterSkill(SkillController):
     """Common ground of the G1 shooting skills: the command is a lateral aim point ``target_y`` on the goal
