@@ -34,6 +34,7 @@ from actors import scoring
 from configs.schema import EnvConfig
 from swbc.core import KeeperCommand, ShooterCommand, SkillController, StateBlob
 from swbc.robots import g1, go2
+from swbc.robots.common import envelope_limits
 from swbc.scene import build_scene, place_robot
 
 AGENTS = ("initiator", "responder")
@@ -44,6 +45,8 @@ KEEPER_FALL_UP = 0.3         # base z-axis up-component below this: the keeper h
 # Step physics one by one while a sole centre is this close to the ball: contact needs ~0.2 m (ball radius +
 # half a foot) and a foot moves < 0.2 m in one 20 ms tick, so no contact can start inside a batched tick.
 FINE_WINDOW_M = 0.45
+# A motor is "at its envelope" when its torque is within this fraction of its peak of the envelope's bound.
+ENVELOPE_TOL = 0.02
 
 
 class EstimatorLike(Protocol):
@@ -90,7 +93,9 @@ class EpisodeState:
     contact_speed: float = math.nan
     launch_speed: float = math.nan
     keeper_fell: bool = False
-    max_torque_ratio: float = 0.0
+    max_speed_ratio: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
+    envelope_ticks: dict[str, int] = field(default_factory=lambda: {"g1": 0, "go2": 0})
+    ticks: int = 0
     assist_impulse: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
     assist_angular: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
     shooter_cmd: ShooterCommand = field(default_factory=lambda: ShooterCommand(0.0))
@@ -136,7 +141,10 @@ class EpisodeResult:
     assist_impulse_go2: float
     assist_angular_impulse_g1: float     # ∫ |assist torque| dt over the episode (N·m·s)
     assist_angular_impulse_go2: float
-    max_torque_ratio: float
+    max_speed_ratio_g1: float            # max |joint speed| / speed limit, sampled every control tick
+    max_speed_ratio_go2: float
+    envelope_share_g1: float             # share of control ticks with some motor at its torque–speed envelope
+    envelope_share_go2: float
 
 
 class PenaltyEnv(ParallelEnv):
@@ -177,8 +185,8 @@ class PenaltyEnv(ParallelEnv):
         self._ball_geom = self.scene.ball_geom
         self._touch_g1 = int(m.sensor_adr[m.sensor("ball_touch_g1").id])
         self._touch_go2 = int(m.sensor_adr[m.sensor("ball_touch_go2").id])
-        self._limits = np.concatenate([self.scene.g1.torque_limits, self.scene.go2.torque_limits])
-        self._acts = np.concatenate([self.scene.g1.actuator_ids, self.scene.go2.actuator_ids])
+        self._motors = {h.name: (h.actuator_ids, h.dof_adr[6:], h.torque_limits, h.velocity_limits)
+                        for h in (self.scene.g1, self.scene.go2)}
         self._weight = {"g1": self.scene.g1.total_mass * 9.81, "go2": self.scene.go2.total_mass * 9.81}
         self.rng = np.random.default_rng(0)
         self.state = EpisodeState()
@@ -290,10 +298,21 @@ class PenaltyEnv(ParallelEnv):
             mujoco.mj_step(m, d, nstep=self._substeps)
             st.sim_steps += self._substeps
             self._check_crossing(t0, p0)
-        ratio = float(np.max(np.abs(d.actuator_force[self._acts]) / self._limits))
-        st.max_torque_ratio = max(st.max_torque_ratio, ratio)
+        self._motor_metrics()
         if not st.done:
             self._check_falls()
+
+    def _motor_metrics(self) -> None:
+        """Joint speeds against the limits, and whether any motor delivers the most its envelope allows."""
+        d, st = self.data, self.state
+        st.ticks += 1
+        for name, (acts, dofs, peak, w0) in self._motors.items():
+            speed = d.qvel[dofs]
+            st.max_speed_ratio[name] = max(st.max_speed_ratio[name], float(np.max(np.abs(speed) / w0)))
+            lo, hi = envelope_limits(peak, w0, speed)
+            tau = d.actuator_force[acts]
+            if np.any((tau >= hi - ENVELOPE_TOL * peak) | (tau <= lo + ENVELOPE_TOL * peak)):
+                st.envelope_ticks[name] += 1
 
     def _fine_window(self) -> bool:
         """Step physics one by one while a ball contact could start or end within this tick."""
@@ -480,7 +499,10 @@ class PenaltyEnv(ParallelEnv):
             t_cross=st.t_cross, t_block=st.t_block, sim_steps=st.sim_steps, decisions=st.decision,
             switches=st.switches, keeper_fell=st.keeper_fell, assist_impulse_g1=st.assist_impulse["g1"],
             assist_impulse_go2=st.assist_impulse["go2"], assist_angular_impulse_g1=st.assist_angular["g1"],
-            assist_angular_impulse_go2=st.assist_angular["go2"], max_torque_ratio=st.max_torque_ratio)
+            assist_angular_impulse_go2=st.assist_angular["go2"], max_speed_ratio_g1=st.max_speed_ratio["g1"],
+            max_speed_ratio_go2=st.max_speed_ratio["go2"],
+            envelope_share_g1=st.envelope_ticks["g1"] / max(st.ticks, 1),
+            envelope_share_go2=st.envelope_ticks["go2"] / max(st.ticks, 1))
 
     def launch_ball(self, velocity: np.ndarray) -> None:
         """Scripted launch (tests, calibration): give the ball ``velocity`` now and mark it launched."""

@@ -47,9 +47,8 @@ class RobotParams:
 class SkillsConfig:
     """Which S-WBC drives each robot."""
 
-    shooter: Literal["hold", "reference", "quasistatic", "policy"] = _f(
-        "reference", "G1 skill: hold (PD stand), reference (model-based ShootingSWBC), quasistatic "
-        "(model-based QuasiStaticShooter: statically stepped run-up) or policy (PolicySWBC)")
+    shooter: Literal["hold", "reference", "policy"] = _f(
+        "reference", "G1 skill: hold (PD stand), reference (model-based ShootingSWBC) or policy (PolicySWBC)")
     keeper: Literal["hold", "reference", "policy"] = _f(
         "reference", "Go2 skill: hold (PD stand), reference (model-based SavingSWBC) or policy (PolicySWBC)")
     shooter_policy: str = _f("", "manifest path of a frozen shooter network (skills.shooter: policy)")

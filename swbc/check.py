@@ -1,6 +1,6 @@
 """Acceptance check of both S-WBCs on seeded episodes with start-pose jitter.
 
-    python -m swbc.check --episodes N [--seed S] [--shooter reference|quasistatic] [--config FILE] [--json]
+    python -m swbc.check --episodes N [--seed S] [--shooter reference|policy] [--config FILE] [--json]
                          [--figure revision.png]
 
 Prints ``shooter`` (:func:`swbc.check_shooter.shooter_metrics`), ``keeper``
@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m swbc.check", description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=100, help="episodes per cell")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--shooter", default=None, choices=["reference", "quasistatic", "policy"],
+    ap.add_argument("--shooter", default=None, choices=["reference", "policy"],
                     help="shooter design (default: the config's)")
     ap.add_argument("--config", default=None)
     ap.add_argument("--json", action="store_true")

@@ -161,7 +161,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--shooter", default="reference", choices=["reference", "quasistatic", "policy"])
+    ap.add_argument("--shooter", default="reference", choices=["reference", "policy"])
     args = ap.parse_args(argv)
     cfg = EnvConfig()
     cfg = dataclasses.replace(cfg, skills=dataclasses.replace(cfg.skills, shooter=args.shooter))

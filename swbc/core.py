@@ -7,16 +7,17 @@ Calling loop (this is what :class:`actors.env.PenaltyEnv` does)::
     while not done:                            # strategic decisions, 10 Hz
         ctrl.set_command(command)              # revisable at every decision; validated here
         for _ in range(controls_per_decision): # S-WBC ticks, 50 Hz
-            ctrl.act(model, data)              # writes data.ctrl[handle.actuator_ids] (joint targets) and,
-                                               # only if it uses a balance assist, data.xfrc_applied[root]
+            ctrl.act(model, data)              # writes its motors' commands (handle.write_command: position and
+                                               # velocity setpoints, feed-forward torque) and, only if it
+                                               # uses a balance assist, data.xfrc_applied[root]
             for _ in range(substeps):          # physics, 500 Hz
                 mujoco.mj_step(model, data)
     blob = ctrl.get_state()                    # plain data: numpy arrays, floats, ints, strings
     ctrl.set_state(blob)                       # restores it exactly (branch rollouts depend on this)
 
 A controller never reads the game state (scores, opponent commands) and never writes the model. Its
-actuators are torque-limited position servos (``forcerange`` = the robot's torque limits), so whatever
-targets it writes, the torques stay inside the limits.
+actuators are DC motors with an on-board PD controller (:func:`swbc.robots.common.add_motor`): whatever
+it commands, the delivered torque stays inside each motor's torque–speed envelope.
 """
 
 from __future__ import annotations
@@ -84,7 +85,9 @@ class RobotHandle:
     joint_ids: np.ndarray          # hinge joint ids matching actuator_ids
     body_ids: np.ndarray           # every body of the robot
     geom_ids: np.ndarray           # every geom of the robot
-    torque_limits: np.ndarray      # N·m per actuator (after θ scaling)
+    torque_limits: np.ndarray      # N·m per actuator: peak (stall) torque, after θ scaling
+    velocity_limits: np.ndarray    # rad/s per actuator: the motors' no-load speed
+    ctrl_adr: np.ndarray           # index in data.ctrl of each actuator's first input (pos; vel, ff follow)
     total_mass: float              # kg (after θ scaling)
 
     def joint_qpos(self, data: mujoco.MjData) -> np.ndarray:
@@ -92,6 +95,19 @@ class RobotHandle:
 
     def joint_qvel(self, data: mujoco.MjData) -> np.ndarray:
         return data.qvel[self.dof_adr[6:]]
+
+    def write_command(self, data: mujoco.MjData, q: np.ndarray, qd: np.ndarray | None = None,
+                      tau: np.ndarray | None = None) -> None:
+        """Command every motor: position setpoints ``q``, velocity setpoints ``qd`` (default 0) and
+        feed-forward torques ``tau`` (default 0), in actuator order."""
+        data.ctrl[self.ctrl_adr] = q
+        data.ctrl[self.ctrl_adr + 1] = 0.0 if qd is None else qd
+        data.ctrl[self.ctrl_adr + 2] = 0.0 if tau is None else tau
+
+    def read_command(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The (q, qd, tau) setpoints last written by :meth:`write_command` (copies)."""
+        return (data.ctrl[self.ctrl_adr].copy(), data.ctrl[self.ctrl_adr + 1].copy(),
+                data.ctrl[self.ctrl_adr + 2].copy())
 
 
 class SkillController(ABC):

@@ -17,10 +17,6 @@ def make_skills(cfg: EnvConfig, scene: SceneInfo) -> tuple[SkillController, Skil
         from swbc.shooting import ShootingSWBC
 
         shooter = ShootingSWBC(scene.g1, cfg, scene)
-    elif sk.shooter == "quasistatic":
-        from swbc.shooting_qs import QuasiStaticShooter
-
-        shooter = QuasiStaticShooter(scene.g1, cfg, scene)
     else:
         from swbc.policy import PolicySWBC
 

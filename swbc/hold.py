@@ -20,14 +20,14 @@ class HoldSWBC(SkillController):
         self._command: Any = None
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
-        self._targets = data.ctrl[self.handle.actuator_ids].copy()
+        self._targets = self.handle.read_command(data)[0]
         self._command = None
 
     def set_command(self, command: Any) -> None:
         self._command = expect_command(command, self._command_type, self.handle.name)
 
     def act(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        data.ctrl[self.handle.actuator_ids] = self._targets
+        self.handle.write_command(data, self._targets)
 
     def get_state(self) -> StateBlob:
         return {"targets": self._targets.copy(), "command": self._command}

@@ -25,12 +25,22 @@ def describe_model(model: mujoco.MjModel) -> dict[str, Any]:
     """Counts, mass, hinge joints (qpos order) and actuators (name, joint, torque limit) of ``model``."""
     joints = [model.joint(j).name for j in range(model.njnt) if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE]
     actuators = []
-    for i in range(model.nu):
+    for i in range(model.nactuator):
         limit = float(model.actuator_forcerange[i, 1]) if model.actuator_forcelimited[i] else float("inf")
+        speed = no_load_speed(model, i)
         actuators.append({"name": model.actuator(i).name, "joint": model.joint(model.actuator_trnid[i, 0]).name,
-                          "torque_limit": limit})
-    return {"nq": int(model.nq), "nv": int(model.nv), "nu": int(model.nu),
+                          "torque_limit": limit, "no_load_speed": speed})
+    return {"nq": int(model.nq), "nv": int(model.nv), "nu": int(model.nactuator), "nctrl": int(model.nu),
             "mass": round(float(model.body_mass.sum()), 6), "joints": joints, "actuators": actuators}
+
+
+def no_load_speed(model: mujoco.MjModel, actuator: int) -> float:
+    """The speed (rad/s) at which a dcmotor actuator's envelope leaves no driving torque: its controller
+    voltage clamp over its motor constant (gainprm[7] / gainprm[1]); inf for other actuators."""
+    if model.actuator_gaintype[actuator] != mujoco.mjtGain.mjGAIN_DCMOTOR:
+        return float("inf")
+    k, vmax = float(model.actuator_gainprm[actuator, 1]), float(model.actuator_gainprm[actuator, 7])
+    return vmax / k if k > 0 and vmax > 0 else float("inf")
 
 
 def describe(name: str, params: RobotParams = DEFAULT_PARAMS) -> dict[str, Any]:
@@ -42,9 +52,9 @@ def describe(name: str, params: RobotParams = DEFAULT_PARAMS) -> dict[str, Any]:
 
 def _table(name: str, info: dict[str, Any]) -> str:
     lines = [f"{name}: nq={info['nq']} nv={info['nv']} nu={info['nu']} mass={info['mass']:.3f} kg",
-             f"  {'actuator':<28} {'joint':<28} {'torque limit (N·m)':>18}"]
+             f"  {'actuator':<28} {'joint':<28} {'torque limit (N·m)':>18} {'no-load speed (rad/s)':>22}"]
     for a in info["actuators"]:
-        lines.append(f"  {a['name']:<28} {a['joint']:<28} {a['torque_limit']:>18.2f}")
+        lines.append(f"  {a['name']:<28} {a['joint']:<28} {a['torque_limit']:>18.2f} {a['no_load_speed']:>22.2f}")
     return "\n".join(lines)
 
 

@@ -70,7 +70,7 @@ form ``(obs − mean) / (std + eps)``, as rsl_rl writes it, is exported as ``var
 
 Action: ``targets = default_joint_pos + scale · clip(network(obs))`` for the manifest's joints, the robot's
 stand pose (``STAND_QPOS``) for any joint it leaves out, all clamped to the model's joint ranges and
-written to ``data.ctrl`` of the robot's actuators (torque-limited position servos). When
+sent to the robot's motors as position setpoints (``RobotHandle.write_command``). When
 ``control_hz`` is below the S-WBC rate, the network runs on every ``rate / control_hz``-th tick and the
 targets are held in between. The S-WBC rate is assumed, not read from the config (the skill factory passes
 no config); :meth:`PolicySWBC.act` raises if the simulated time between ticks says otherwise.
@@ -652,7 +652,7 @@ class PolicySWBC(SkillController):
             targets[self.spec.joint_index] = self.spec.default_joint_pos + self.spec.action_scale * action
             self._targets = np.clip(targets, lo, hi)
             self._last_action = action
-        data.ctrl[self.handle.actuator_ids] = self._targets
+        self.handle.write_command(data, self._targets)
         self._ticks += 1
         self._last_act_time = t
 

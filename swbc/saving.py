@@ -158,7 +158,7 @@ class SavingSWBC(SkillController):
             self._lunge_tick = self._tick
             self._pending = False
         q = self._targets()
-        data.ctrl[self.handle.actuator_ids] = q
+        self.handle.write_command(data, q)
         self._last = q.copy()
         self._tick += 1
 

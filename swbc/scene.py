@@ -145,6 +145,8 @@ def robot_handle(model: mujoco.MjModel, robot) -> RobotHandle:
         body_ids=bodies,
         geom_ids=geoms,
         torque_limits=model.actuator_forcerange[act_ids, 1].copy(),
+        velocity_limits=np.asarray(robot.VELOCITY_LIMITS, dtype=float),
+        ctrl_adr=model.actuator_ctrladr[act_ids].astype(int),
         total_mass=float(model.body_subtreemass[root]),
     )
 
@@ -170,4 +172,4 @@ def place_robot(model: mujoco.MjModel, data: mujoco.MjData, handle: RobotHandle,
         q[7:] = np.clip(q[7:], lo, hi)
     data.qpos[handle.qpos_adr] = q
     data.qvel[handle.dof_adr] = 0.0
-    data.ctrl[handle.actuator_ids] = q[7:]
+    handle.write_command(data, q[7:])

@@ -171,7 +171,7 @@ class ShootingSWBC(ShooterSkill):
         self.q_sw = self.q_ik.copy()
         self.q_ref = self.q_ik.copy()
         self.base_ik = data.qpos[self.handle.qpos_adr[:3]].copy()
-        self.targets = data.ctrl[self.handle.actuator_ids].copy()
+        self.targets = self.handle.read_command(data)[0]
         self.swing_p = self.plan.anchor[1].copy()
         self.assist.clear(data)
 
@@ -349,7 +349,7 @@ class ShootingSWBC(ShooterSkill):
         step = self.vmax * self.dt
         new = self.targets + np.clip(desired - self.targets, -step, step)
         self.targets = np.clip(new, self.lo, self.hi)
-        data.ctrl[self.handle.actuator_ids] = self.targets
+        self.handle.write_command(data, self.targets)
         if self.assist.enabled:
             self.assist.apply(data, height=float(base[2]), xy=base[:2], yaw=0.0, velocity=base_vel)
         else:

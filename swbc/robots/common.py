@@ -10,8 +10,10 @@ two robots get the same conventions:
   touch the ground (contype 1) and the ball but never the robot itself or the other robot;
 * visual geoms are in group 1 with ``contype=conaffinity=0``; collision geoms are in group 3, so the
   default renderer shows the coloured visual shapes only;
-* actuators are torque-limited position servos: ``force = kp (ctrl - q) - kd qdot``, clamped to
-  ``forcerange``; ``ctrlrange`` is the joint range.
+* actuators are DC motors (MuJoCo's native ``dcmotor``, see :func:`add_motor`) with an on-board PD
+  controller and three control inputs each, in this order: position setpoint, velocity setpoint and
+  feed-forward torque (Unitree's LowCmd q, dq, tau). The torque they deliver is bounded by the motor's
+  torque–speed envelope, evaluated by MuJoCo at every physics step.
 """
 
 from __future__ import annotations
@@ -168,27 +170,45 @@ def add_shape(body: mujoco.MjsBody, shape: Shape, *, name: str = "", collide: bo
     return geom
 
 
-def add_position_servo(spec: mujoco.MjSpec, name: str, joint: str, *, kp: float, kd: float,
-                       ctrlrange: tuple[float, float], torque_limit: float) -> mujoco.MjsActuator:
-    """A torque-limited PD position servo on ``joint``.
+def envelope_limits(peak_torque: np.ndarray, no_load_speed: np.ndarray, speed: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(lowest, highest) torque a motor of :func:`add_motor` can deliver at joint ``speed`` (arrays)."""
+    hi = np.minimum(peak_torque, peak_torque * (1.0 - speed / no_load_speed))
+    lo = np.maximum(-peak_torque, -peak_torque * (1.0 + speed / no_load_speed))
+    return lo, hi
 
-    ``force = kp (ctrl - q) - kd qdot`` (gainprm[0] = kp, biasprm[:3] = [0, -kp, -kd]), clamped to
-    ``±torque_limit``; ``ctrl`` is limited to ``ctrlrange``.
+
+#: Inputs of every robot actuator, in ctrl order (see :func:`add_motor`).
+MOTOR_INPUTS = ("pos", "vel", "ff")
+
+
+def add_motor(spec: mujoco.MjSpec, name: str, joint: str, *, kp: float, kd: float, peak_torque: float,
+              no_load_speed: float, voltage: float) -> mujoco.MjsActuator:
+    """A joint motor: MuJoCo's ``dcmotor`` with inputs ``pos vel ff`` and its on-board PD controller.
+
+    The controller asks for ``tau = kp (pos - q) + kd (vel - qdot) + ff`` and drives the terminal voltage
+    that delivers it, clamped to ``±voltage``; the winding current is limited to the peak torque. With
+    ``nominal = (voltage, peak_torque, no_load_speed)`` (MuJoCo derives K = voltage / no_load_speed and
+    R = K · voltage / peak_torque) that gives the linear torque–speed envelope of a voltage-limited DC
+    motor with a current limit, for joint speed ω:
+
+        τ ≤ min(τ_peak, τ_peak (1 − ω / ω_0))     τ ≥ max(−τ_peak, −τ_peak (1 + ω / ω_0))
+
+    so a motor driving along its motion loses torque linearly with speed and has none left at ω_0 (it
+    cannot drive the joint faster than ω_0), while braking against the motion it still has τ_peak.
+    Assumption (the facts give one torque and one speed per motor, no curve): the stall torque equals
+    the facts' peak torque and the no-load speed the facts' (URDF) speed limit — the shape of the DC-motor
+    models that Isaac Lab's ``DCMotor`` and PhysX's performance envelope use. ``voltage`` only sets the
+    electrical units; the envelope in joint space depends on (τ_peak, ω_0) alone.
     """
-    if torque_limit <= 0:
-        raise ValueError(f"{name}: torque limit must be > 0, got {torque_limit}")
+    if peak_torque <= 0 or no_load_speed <= 0 or voltage <= 0:
+        raise ValueError(f"{name}: peak torque, no-load speed and voltage must be > 0, got "
+                         f"{peak_torque}, {no_load_speed}, {voltage}")
     act = spec.add_actuator(name=name, target=joint)
     act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-    act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
-    act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
-    gain = np.zeros(10)
-    gain[0] = kp
-    bias = np.zeros(10)
-    bias[1], bias[2] = -kp, -kd
-    act.gainprm = gain
-    act.biasprm = bias
-    act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-    act.ctrlrange = list(ctrlrange)
-    act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-    act.forcerange = [-torque_limit, torque_limit]
+    act.set_to_dcmotor(motorconst=[0.0, 0.0], resistance=0.0, nominal=[voltage, peak_torque, no_load_speed],
+                       saturation=[peak_torque, 0.0, 0.0], controller=[kp, 0.0, kd, 0.0, 0.0, voltage],
+                       ctrlspec=int(mujoco.mjtCtrlInput.mjINPUT_POS | mujoco.mjtCtrlInput.mjINPUT_VEL
+                                    | mujoco.mjtCtrlInput.mjINPUT_FF))
+    act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
     return act

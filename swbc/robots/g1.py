@@ -26,9 +26,10 @@ foot's upper volume (:data:`FOOT_UPPER_HALF`) above it as the striking toe face.
 are off (see :mod:`swbc.robots.common`). Visual geoms are coloured copies of the colliders plus a few
 shapes (shoulder and hip motors, chest, visor).
 
-These are stiffer than mjlab's RL gains (kp = armature·(2π·10 Hz)², e.g. 99 for the knee), because the
-reference skills track joint targets open-loop without a learned balance policy; the torque limits
-(``forcerange``) cap what any target can ask for.
+These are stiffer than mjlab's RL gains (kp = armature·(2π·10 Hz)², e.g. 99 for the knee). The gains
+are the motors' on-board PD controller (:func:`swbc.robots.common.add_motor`), which a skill feeds with
+position and velocity setpoints and a feed-forward torque; the torque–speed envelope caps what any
+command can get.
 """
 
 from __future__ import annotations
@@ -127,12 +128,16 @@ _ROWS = _rows()
 if tuple(r[0] for r in _ROWS) != JOINTS:
     raise RuntimeError("g1 joint table out of JOINTS order")
 
-#: Joint position limits (rad), = ctrlrange of the servos.
+#: Joint position limits (rad).
 JOINT_RANGES: tuple[tuple[float, float], ...] = tuple(r[2] for r in _ROWS)
-#: Peak torques (N·m), = ±forcerange of the servos at torque_scale 1.
+#: Peak (stall) torques (N·m) of the motors at torque_scale 1.
 TORQUE_LIMITS: tuple[float, ...] = tuple(r[1].torque for r in _ROWS)
-#: Joint speed limits (rad/s), Unitree URDF @adb48c79 (not enforced by the physics; for skills/deploy).
+#: Joint speed limits (rad/s), Unitree URDF @adb48c79: the motors' no-load speeds in the torque–speed
+#: envelope (see common.add_motor), so no motor can drive its joint faster.
 VELOCITY_LIMITS: tuple[float, ...] = tuple(r[1].velocity for r in _ROWS)
+#: Battery voltage (V): the facts' 13-string pack (54 V charger), nominal 48 V. Only the motors'
+#: electrical units depend on it, not their envelope.
+BUS_VOLTAGE = 48.0
 #: Reflected rotor inertia (kg·m²) per joint.
 ARMATURE: tuple[float, ...] = tuple(r[1].armature for r in _ROWS)
 #: Motor class per joint.
@@ -397,8 +402,9 @@ def build(spec: mujoco.MjSpec | None = None, *, params: RobotParams = DEFAULT_PA
             body.add_site(name=name, pos=list(site_pos), size=[0.01, 0.0, 0.0])
 
     for i, joint in enumerate(JOINTS):
-        common.add_position_servo(spec, ACTUATORS[i], joint, kp=KP[i], kd=KD[i], ctrlrange=JOINT_RANGES[i],
-                                  torque_limit=TORQUE_LIMITS[i] * params.torque_scale)
+        common.add_motor(spec, ACTUATORS[i], joint, kp=KP[i], kd=KD[i],
+                         peak_torque=TORQUE_LIMITS[i] * params.torque_scale, no_load_speed=VELOCITY_LIMITS[i],
+                         voltage=BUS_VOLTAGE)
     return spec
 
 

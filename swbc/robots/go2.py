@@ -19,7 +19,8 @@ each link's long axis either way). Feet: spheres r 0.022, condim 3, friction 0.8
 PD gains (ours): hip 80 / 2, thigh 80 / 2, calf 100 / 2.5 (N·m/rad, N·m·s/rad). That is about critical
 damping for a leg in the air, stiff enough that the stance sags only ~1.5 cm under its weight, and well
 above legged-gym's 20 / 0.5 because the reference keeper skill tracks targets without a learned
-policy. The torque limits (``forcerange``) cap what any target can ask for.
+policy. The motors' torque–speed envelope (:func:`swbc.robots.common.add_motor`) caps what any command
+can get.
 """
 
 from __future__ import annotations
@@ -58,17 +59,22 @@ _FRONT_THIGH_RANGE = (-1.5708, 3.4907)
 _REAR_THIGH_RANGE = (-0.5236, 4.5379)
 _CALF_RANGE = (-2.7227, -0.83776)
 
-#: Joint position limits (rad), = ctrlrange of the servos.
+#: Joint position limits (rad).
 JOINT_RANGES: tuple[tuple[float, float], ...] = tuple(
     r for leg in LEGS
     for r in (_HIP_RANGE, _FRONT_THIGH_RANGE if leg[0] == "F" else _REAR_THIGH_RANGE, _CALF_RANGE))
-#: Torque limits (N·m) of the Menagerie MJCF: hip and thigh 23.7, calf 45.43.
-TORQUE_LIMITS: tuple[float, ...] = (23.7, 23.7, 45.43) * 4
-#: The Unitree URDF/xacro calf limit (N·m) is lower than the MJCF's; kept for reference and deploy.
-URDF_CALF_TORQUE_LIMIT = 35.55
-TORQUE_LIMITS_URDF: tuple[float, ...] = (23.7, 23.7, URDF_CALF_TORQUE_LIMIT) * 4
-#: Joint speed limits (rad/s), Unitree URDF (not enforced by the physics; for skills/deploy).
+#: Peak (stall) torques (N·m) of the motors, Unitree URDF/xacro: hip and thigh 23.7, calf 35.55. The calf
+#: is the same motor as the thigh behind a further 1.5:1 reduction (23.7 × 1.5 = 35.55 N·m, 30.1 / 1.5 =
+#: 20.07 rad/s: the same torque × speed product). Menagerie's MJCF lets the calf have 45.43 N·m, which no
+#: speed limit of the facts matches, so the envelope uses the URDF pair (see common.add_motor).
+TORQUE_LIMITS: tuple[float, ...] = (23.7, 23.7, 35.55) * 4
+#: Menagerie's calf ctrlrange (N·m), higher than the URDF's; kept for reference only.
+MJCF_CALF_TORQUE_LIMIT = 45.43
+#: Joint speed limits (rad/s), Unitree URDF: the motors' no-load speeds in the torque–speed envelope.
 VELOCITY_LIMITS: tuple[float, ...] = (30.1, 30.1, 20.07) * 4
+#: Battery voltage (V): the facts' 28–33.6 V pack at full charge. Only the motors' electrical units
+#: depend on it, not their envelope (see common.add_motor).
+BUS_VOLTAGE = 33.6
 #: Armature (kg·m²), frictionloss (N·m) of Menagerie; damping (N·m·s/rad) of the URDF xacro (small:
 #: the servos' kd does the damping; Menagerie's 2 would double-count it).
 ARMATURE: tuple[float, ...] = (0.01,) * NUM_JOINTS
@@ -182,8 +188,9 @@ def build(spec: mujoco.MjSpec | None = None, *, params: RobotParams = DEFAULT_PA
                 body.add_site(name=f"{leg}_foot_site", pos=list(FOOT_POS), size=[0.01, 0.0, 0.0])
 
     for i, joint in enumerate(JOINTS):
-        common.add_position_servo(spec, ACTUATORS[i], joint, kp=KP[i], kd=KD[i], ctrlrange=JOINT_RANGES[i],
-                                  torque_limit=TORQUE_LIMITS[i] * params.torque_scale)
+        common.add_motor(spec, ACTUATORS[i], joint, kp=KP[i], kd=KD[i],
+                         peak_torque=TORQUE_LIMITS[i] * params.torque_scale, no_load_speed=VELOCITY_LIMITS[i],
+                         voltage=BUS_VOLTAGE)
     return spec
 
 

@@ -32,7 +32,7 @@ def _joint_ids(model: mujoco.MjModel, robot: ModuleType) -> list[int]:
 def test_dof_counts_and_mass(robot: ModuleType) -> None:
     model = _compile(robot)
     nq, nv, nu, mass = EXPECTED[robot.NAME]
-    assert (model.nq, model.nv, model.nu) == (nq, nv, nu)
+    assert (model.nq, model.nv, model.nactuator) == (nq, nv, nu)
     assert model.body_mass.sum() == pytest.approx(mass, rel=0.02)
     assert model.body_mass.sum() == pytest.approx(robot.TOTAL_MASS, rel=1e-3)
 
@@ -48,15 +48,15 @@ def test_joint_order_ranges_limits_and_gains(robot: ModuleType) -> None:
     np.testing.assert_allclose(model.jnt_range[jids], np.array(robot.JOINT_RANGES))
     np.testing.assert_allclose(model.dof_armature[model.jnt_dofadr[jids]], robot.ARMATURE)
     np.testing.assert_allclose(model.dof_frictionloss[model.jnt_dofadr[jids]], robot.FRICTIONLOSS)
-    assert [model.actuator(i).name for i in range(model.nu)] == list(robot.ACTUATORS)
+    assert [model.actuator(i).name for i in range(model.nactuator)] == list(robot.ACTUATORS)
     assert list(model.actuator_trnid[:, 0]) == jids
-    np.testing.assert_allclose(model.actuator_ctrlrange, np.array(robot.JOINT_RANGES))
-    assert model.actuator_ctrllimited.all() and model.actuator_forcelimited.all()
+    # three inputs per motor (pos, vel, ff), laid out actuator by actuator
+    assert list(model.actuator_ctrlnum) == [3] * len(robot.JOINTS)
+    assert list(model.actuator_ctrladr) == list(range(0, 3 * len(robot.JOINTS), 3))
     limits = np.array(robot.TORQUE_LIMITS)
     np.testing.assert_allclose(model.actuator_forcerange, np.stack([-limits, limits], axis=1))
-    np.testing.assert_allclose(model.actuator_gainprm[:, 0], robot.KP)
-    np.testing.assert_allclose(model.actuator_biasprm[:, :3],
-                               np.stack([np.zeros(model.nu), -np.array(robot.KP), -np.array(robot.KD)], axis=1))
+    speeds = [models.no_load_speed(model, i) for i in range(model.nactuator)]
+    np.testing.assert_allclose(speeds, robot.VELOCITY_LIMITS)
     for table in (robot.TORQUE_LIMITS, robot.VELOCITY_LIMITS, robot.ARMATURE, robot.KP, robot.KD,
                   robot.STAND_QPOS, robot.JOINT_RANGES):
         assert len(table) == len(robot.JOINTS)
@@ -110,8 +110,7 @@ def test_go2_orders() -> None:
     assert go2.HW_MOTOR_ORDER[:3] == ("FR_hip", "FR_thigh", "FR_calf")
     assert go2.HW_MOTOR_ORDER[9:] == ("RL_hip", "RL_thigh", "RL_calf")
     assert [go2.ACTUATORS[k] for k in go2.HW_MOTOR_INDEX] == list(go2.HW_MOTOR_ORDER)
-    assert go2.TORQUE_LIMITS[:3] == (23.7, 23.7, 45.43)
-    assert go2.TORQUE_LIMITS_URDF[2] == 35.55
+    assert go2.TORQUE_LIMITS[:3] == (23.7, 23.7, 35.55)
     assert go2.JOINT_RANGES[7] == (-0.5236, 4.5379)   # RL thigh (rear range)
 
 
@@ -120,6 +119,9 @@ def test_params_scale_torque_mass_inertia_and_foot_friction(robot: ModuleType) -
     base = _compile(robot)
     scaled = _compile(robot, RobotParams(torque_scale=0.5, mass_scale=1.2, foot_friction_scale=0.7))
     np.testing.assert_allclose(scaled.actuator_forcerange, 0.5 * base.actuator_forcerange)
+    # a stronger or weaker motor of the same speed: the no-load speed does not move
+    np.testing.assert_allclose([models.no_load_speed(scaled, i) for i in range(scaled.nactuator)],
+                               robot.VELOCITY_LIMITS)
     np.testing.assert_allclose(scaled.body_mass, 1.2 * base.body_mass)
     np.testing.assert_allclose(scaled.body_inertia, 1.2 * base.body_inertia)
     feet = [base.geom(name).id for name in robot.FOOT_GEOMS]
@@ -162,9 +164,9 @@ def test_both_robots_in_one_spec_have_unique_names() -> None:
     spec = g1.build()
     go2.build(spec, pos=(7.0, 0.5, go2.STAND_HEIGHT), yaw=math.pi)
     model = spec.compile()
-    assert (model.nq, model.nv, model.nu) == (36 + 19, 35 + 18, 29 + 12)
+    assert (model.nq, model.nv, model.nactuator) == (36 + 19, 35 + 18, 29 + 12)
     for obj, count in ((mujoco.mjtObj.mjOBJ_BODY, model.nbody), (mujoco.mjtObj.mjOBJ_JOINT, model.njnt),
-                       (mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu), (mujoco.mjtObj.mjOBJ_SITE, model.nsite),
+                       (mujoco.mjtObj.mjOBJ_ACTUATOR, model.nactuator), (mujoco.mjtObj.mjOBJ_SITE, model.nsite),
                        (mujoco.mjtObj.mjOBJ_GEOM, model.ngeom)):
         names = [mujoco.mj_id2name(model, obj, i) for i in range(count)]
         named = [n for n in names if n]
@@ -219,7 +221,7 @@ def test_holds_standing_pose_for_5s_within_torque_limits(robot: ModuleType) -> N
     model = _compile(robot)
     data = mujoco.MjData(model)
     data.qpos[:] = robot.stand_qpos((0.3, -0.2, robot.STAND_HEIGHT), 0.4)
-    data.ctrl[:] = robot.STAND_QPOS
+    data.ctrl[0::3] = robot.STAND_QPOS
     mujoco.mj_forward(model, data)
     limit = model.actuator_forcerange[:, 1]
     upper = model.body(g1.TORSO_BODY if robot is g1 else go2.ROOT_BODY).id
@@ -239,17 +241,56 @@ def test_holds_standing_pose_for_5s_within_torque_limits(robot: ModuleType) -> N
     assert np.abs(data.qvel).max() < 0.05
 
 
-@pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
-def test_any_target_keeps_torques_within_limits(robot: ModuleType) -> None:
-    model = _compile(robot)
+def _spin_up(robot: ModuleType, params: RobotParams, joint: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Float the robot in zero gravity, hold every other joint with its motor's PD, and drive one joint
+    with a feed-forward torque far above its motor's peak from rest at one end of its range; return
+    (joint speed, delivered torque) after every step, until ``steps`` or until the joint nears the other
+    end of its range."""
+    model = _compile(robot, params)
+    model.opt.gravity[:] = 0.0
     data = mujoco.MjData(model)
     data.qpos[:] = robot.stand_qpos()
-    rng = np.random.default_rng(0)
-    limit = model.actuator_forcerange[:, 1]
-    for _ in range(100):
-        data.ctrl[:] = rng.uniform(-10.0, 10.0, model.nu)    # far outside ctrlrange: clamped
+    rng = model.jnt_range[_joint_ids(model, robot)[joint]]
+    data.qpos[7 + joint] = rng[0] + 0.02
+    dof, adr = 6 + joint, int(model.actuator_ctrladr[joint])
+    data.ctrl[:] = 0.0
+    data.ctrl[0::3] = data.qpos[7:7 + len(robot.JOINTS)]
+    speeds, torques = [], []
+    for _ in range(steps):
+        data.ctrl[adr:adr + 2] = data.qpos[7 + joint], data.qvel[dof]   # this joint's PD asks for nothing
+        data.ctrl[adr + 2] = 10.0 * robot.TORQUE_LIMITS[joint] * params.torque_scale
         mujoco.mj_step(model, data)
-        assert np.all(np.abs(data.actuator_force) <= limit + 1e-9)
+        speeds.append(data.qvel[dof])
+        torques.append(data.actuator_force[joint])
+        if data.qpos[7 + joint] > rng[1] - 0.3:
+            break
+    return np.array(speeds), np.array(torques)
+
+
+@pytest.mark.parametrize("robot,joint", [(g1, g1.JOINTS.index("right_knee_joint")),
+                                         (g1, g1.JOINTS.index("left_hip_pitch_joint")),
+                                         (go2, go2.JOINTS.index("FL_calf_joint"))], ids=["g1-knee", "g1-hip", "go2-calf"])
+def test_motor_torque_falls_with_speed_along_the_envelope(robot: ModuleType, joint: int) -> None:
+    """A motor driving its joint delivers at most τ_peak (1 − ω/ω_0): at rest the peak, less and less as
+    the joint speeds up, and it never drives the joint past its no-load speed (the facts' speed limit)."""
+    peak, w0 = robot.TORQUE_LIMITS[joint], robot.VELOCITY_LIMITS[joint]
+    speeds, torques = _spin_up(robot, RobotParams(), joint, 150)
+    assert torques[0] == pytest.approx(peak, rel=0.02)
+    assert np.all(torques <= peak + 1e-9)
+    # on the line: the torque at each step matches the envelope at the speed the step started from
+    envelope = peak * (1.0 - np.r_[0.0, speeds[:-1]] / w0)
+    moving = speeds[:-1] > 0.2 * w0
+    np.testing.assert_allclose(torques[1:][moving[:]], np.minimum(peak, envelope[1:][moving]), rtol=0.05, atol=0.5)
+    assert speeds.max() <= w0 * (1.0 + 1e-6)
+    assert torques[-1] < 0.6 * peak and speeds[-1] > 0.4 * w0
+
+
+def test_torque_scale_scales_the_envelope_not_the_speed() -> None:
+    joint = g1.JOINTS.index("right_knee_joint")
+    _, weak = _spin_up(g1, RobotParams(torque_scale=0.5), joint, 3)
+    _, strong = _spin_up(g1, RobotParams(torque_scale=1.5), joint, 3)
+    assert weak[0] == pytest.approx(0.5 * g1.TORQUE_LIMITS[joint], rel=0.02)
+    assert strong[0] == pytest.approx(1.5 * g1.TORQUE_LIMITS[joint], rel=0.02)
 
 
 @pytest.mark.parametrize("robot", ROBOTS, ids=IDS)

@@ -83,7 +83,7 @@ def test_zero_network_holds_default_pose_like_hold(tmp_path, robot):
         pol.step({"initiator": 0, "responder": 0})
         hold.step({"initiator": 0, "responder": 0})
         assert np.array_equal(_skill(pol, robot).targets(), stand)
-        assert np.array_equal(pol.data.ctrl[h.actuator_ids], stand)
+        assert np.array_equal(h.read_command(pol.data)[0], stand)
         assert np.array_equal(pol.data.qpos, hold.data.qpos)
     assert not pol.done and not np.any(_skill(pol, robot).get_state()["last_action"])
 
@@ -175,7 +175,7 @@ def test_observation_terms_match_mujoco(go2_policy):
     targets = np.asarray(go2.STAND_QPOS, dtype=float)
     targets[idx] = spec.default_joint_pos + spec.action_scale * action
     lo, hi = model.jnt_range[h.joint_ids].T
-    assert np.allclose(data.ctrl[h.actuator_ids], np.clip(targets, lo, hi))
+    assert np.allclose(h.read_command(data)[0], np.clip(targets, lo, hi))
     assert np.allclose(dict(skill.observation_terms(model, data))["last_action"], action)
 
 
@@ -186,7 +186,7 @@ def test_targets_clamped_to_joint_ranges(tmp_path):
     env = _policy_env("go2", manifest)
     env.reset(seed=0)
     env.step({"initiator": 0, "responder": 0})
-    assert np.array_equal(env.data.ctrl[env.scene.go2.actuator_ids], [hi for _, hi in go2.JOINT_RANGES])
+    assert np.array_equal(env.scene.go2.read_command(env.data)[0], [hi for _, hi in go2.JOINT_RANGES])
 
 
 # ----------------------------------------------------------------------------------------------- (3) errors

@@ -68,7 +68,7 @@ def test_defer_stands_centred_whole_episode(env) -> None:
     assert env.result().outcome == "timeout"
     assert env.data.time >= env.cfg.timing.max_episode_s - 1e-9
     assert worst_up > 0.95 and worst_y < 0.1
-    np.testing.assert_allclose(env.data.ctrl[env.scene.go2.actuator_ids], READY_QPOS)
+    np.testing.assert_allclose(env.scene.go2.read_command(env.data)[0], READY_QPOS)
 
 
 def test_snapshot_exact_mid_lunge(env) -> None:
@@ -123,11 +123,11 @@ def test_revision_to_other_side_and_same_side(env) -> None:
     assert k.info()["lunge_dir"] != 0
     # Back to defer: the targets return to the ready stance.
     env.step_commands(None, KeeperCommand("defer"))
-    np.testing.assert_allclose(env.data.ctrl[env.scene.go2.actuator_ids], READY_QPOS)
+    np.testing.assert_allclose(env.scene.go2.read_command(env.data)[0], READY_QPOS)
     # A cover at the centre is the ready stance.
     env.reset(seed=4)
     env.step_commands(None, KeeperCommand("cover", 0.0))
-    np.testing.assert_allclose(env.data.ctrl[env.scene.go2.actuator_ids], READY_QPOS)
+    np.testing.assert_allclose(env.scene.go2.read_command(env.data)[0], READY_QPOS)
 
 
 def _raw_command(mode, target) -> KeeperCommand:
