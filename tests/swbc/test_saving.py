@@ -1,4 +1,4 @@
-"""Tests of the reference keeper skill swbc.saving.SavingSWBC (small N; the acceptance numbers are swbc.check)."""
+"""Tests of the reference keeper skill swbc.saving.SavingSWBC (small N; the acceptance numbers are actors.check)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from actors.check_keeper import launch_shot, make_env, shot_velocity
 from configs.schema import EnvConfig, SkillsConfig
-from swbc.check_keeper import launch_shot, make_env, shot_velocity
 from swbc.core import CommandError, KeeperCommand
 from swbc.saving import READY_QPOS, SavingSWBC
 

@@ -1,6 +1,6 @@
 """Acceptance properties of the reference shooting skill (swbc.shooting.ShootingSWBC) at small N.
 
-The full measurement (N ≥ 100 per cell) is ``swbc.check_shooter.shooter_metrics``; these tests check the
+The full measurement (N ≥ 100 per cell) is ``actors.check_shooter.shooter_metrics``; these tests check the
 same properties on a few seeds.
 """
 
@@ -178,7 +178,7 @@ def test_command_revision_early_lands_late_does_not() -> None:
 def test_revision_curve_falls_monotonically_with_the_lead() -> None:
     """Switching later never lands more often: per seed, the ball's landing point moves monotonically from
     the new region back to the old one as the switch comes closer to contact (no late bump)."""
-    from swbc.check_shooter import _cfg as check_cfg
+    from actors.check_shooter import _cfg as check_cfg
 
     env = PenaltyEnv(check_cfg(_cfg()))
     dt = 1.0 / env.cfg.timing.control_hz

@@ -1,10 +1,10 @@
 """Acceptance check of both S-WBCs on seeded episodes with start-pose jitter.
 
-    python -m swbc.check --episodes N [--seed S] [--shooter reference|policy] [--config FILE] [--json]
+    python -m actors.check --episodes N [--seed S] [--shooter reference|policy] [--config FILE] [--json]
                          [--figure revision.png]
 
-Prints ``shooter`` (:func:`swbc.check_shooter.shooter_metrics`), ``keeper``
-(:func:`swbc.check_keeper.keeper_metrics`) and ``max_torque_ratio`` (the largest |actuator force| / limit
+Prints ``shooter`` (:func:`actors.check_shooter.shooter_metrics`), ``keeper``
+(:func:`actors.check_keeper.keeper_metrics`) and ``max_torque_ratio`` (the largest |actuator force| / limit
 seen by either robot). Progress goes to stderr. ``--figure`` also draws the shooter's revision-success
 curve (success vs the lead of the switch, with the commitment lead and the acceptance bounds) as a PNG.
 """
@@ -60,7 +60,7 @@ def revision_figure(shooter: dict, path: str, episodes: int | None = None) -> No
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m swbc.check", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m actors.check", description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=100, help="episodes per cell")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--shooter", default=None, choices=["reference", "policy"],
@@ -77,8 +77,8 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load(RunConfig, args.config, args.overrides).env
     if args.shooter:
         cfg = dataclasses.replace(cfg, skills=dataclasses.replace(cfg.skills, shooter=args.shooter))
-    from swbc.check_keeper import keeper_metrics
-    from swbc.check_shooter import shooter_metrics
+    from actors.check_keeper import keeper_metrics
+    from actors.check_shooter import shooter_metrics
 
     t0 = time.perf_counter()
     print(f"[check] shooter ({cfg.skills.shooter}), {args.episodes} episodes per cell ...", file=sys.stderr)

@@ -19,7 +19,7 @@ keeper's ``hold`` skill and returns plain JSON-able numbers:
   ``nominal_contact_s`` (mean t_contact), ``wall_per_episode_s`` and ``realtime_factor`` (simulated over
   wall time, one core).
 
-``python -m swbc.check_shooter --episodes 20 --seed 0`` prints the JSON.
+``python -m actors.check_shooter --episodes 20 --seed 0`` prints the JSON.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The swbc.check CLI's own logic: argument errors, the commitment-lead read-out, the revision figure.
+"""The actors.check CLI's own logic: argument errors, the commitment-lead read-out, the revision figure.
 
 The measurements themselves are exercised by the skills' tests at small N; the N = 100 numbers are in
 docs/swbc_check.json.
@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from swbc import check
-from swbc.check_shooter import commitment_lead
+from actors import check
+from actors.check_shooter import commitment_lead
 
 
 def test_bad_episode_count_is_one_line_and_exit_2(capsys) -> None:

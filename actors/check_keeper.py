@@ -1,4 +1,4 @@
-"""Keeper acceptance metrics for :class:`swbc.saving.SavingSWBC` (used by ``swbc.check``).
+"""Keeper acceptance metrics for :class:`swbc.saving.SavingSWBC` (used by ``actors.check``).
 
 Protocol (all in :class:`actors.env.PenaltyEnv`, shooter on ``hold``, keeper ``reference``):
 
@@ -23,7 +23,7 @@ Protocol (all in :class:`actors.env.PenaltyEnv`, shooter on ``hold``, keeper ``r
 * ``max_torque_ratio``: max |actuator force| / torque limit of the keeper's servos, sampled at every
   control tick (the servos' force range bounds it by 1).
 
-CLI: ``python -m swbc.check_keeper --episodes 100 --seed 0``.
+CLI: ``python -m actors.check_keeper --episodes 100 --seed 0``.
 """
 
 from __future__ import annotations
