@@ -35,7 +35,7 @@ from configs.schema import EnvConfig
 from swbc.core import KeeperCommand, ShooterCommand, SkillController, StateBlob
 from swbc.robots import g1, go2
 from swbc.robots.common import envelope_limits
-from swbc.scene import build_scene, place_robot
+from swbc.scene import build_scene, place_robot, shooter_start
 
 AGENTS = ("initiator", "responder")
 INIT_FRAME_DIM = 20
@@ -208,7 +208,7 @@ class PenaltyEnv(ParallelEnv):
         sc = self.scene
         g1_jit = self.rng.normal(0.0, jit, 2 + len(g1.JOINTS)) * np.r_[1.0, 1.0, np.full(len(g1.JOINTS), 0.25)]
         go2_jit = self.rng.normal(0.0, jit, 2 + len(go2.JOINTS)) * np.r_[0.5, 0.5, np.full(len(go2.JOINTS), 0.25)]
-        place_robot(m, d, sc.g1, g1, *sc.g1_start, jitter=g1_jit)
+        place_robot(m, d, sc.g1, g1, *shooter_start(self.cfg.pitch, *self.rng.uniform(0.0, 1.0, 3)), jitter=g1_jit)
         place_robot(m, d, sc.go2, go2, *sc.go2_start, jitter=go2_jit)
         d.qpos[sc.ball_qpos:sc.ball_qpos + 7] = [0.0, 0.0, self.cfg.pitch.ball_radius, 1.0, 0.0, 0.0, 0.0]
         mujoco.mj_forward(m, d)
@@ -268,8 +268,7 @@ class PenaltyEnv(ParallelEnv):
     # ------------------------------------------------------------------ physics loop
     def _control_tick(self) -> None:
         m, d, st = self.model, self.data, self.state
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
+        mujoco.mj_forward(m, d)        # the skills read positions, velocities, inertia, bias forces, contacts
         self.shooter.act(m, d)
         self.keeper.act(m, d)
         dt_ctrl = self._substeps * m.opt.timestep

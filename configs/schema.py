@@ -83,8 +83,14 @@ class PitchConfig:
     ball_sliding_friction: float = _f(0.5, "ball sliding friction coefficient")
     keeper_x_offset: float = _f(0.35, "keeper start distance in front of the goal plane (m)")
     keeper_yaw: float = _f(math.pi, "keeper start heading (rad); pi faces the shooter")
-    shooter_start: tuple[float, float, float] = _f(
-        (-0.65, 0.2, 0.0), "shooter start (x, y, yaw) behind the ball (m, m, rad)")
+    shooter_distance: tuple[float, float] = _f(
+        (1.5, 1.8), "range of the shooter's start distance behind the ball (m; uniform per episode)")
+    shooter_bearing: float = _f(
+        0.17, "the shooter starts at a bearing from the ball uniform in ±this (rad; 0 = straight behind)")
+    shooter_heading: float = _f(0.1, "the shooter's start heading is uniform in ±this about the goal direction (rad)")
+    shooter_lateral: float = _f(
+        0.1, "lateral offset of the shooter's pelvis from the ball line at bearing 0 (m; puts the kicking "
+        "right foot near the line)")
 
     def __post_init__(self) -> None:
         check(self.num_regions >= 2, "num_regions", f"K must be >= 2, got {self.num_regions}")
@@ -95,7 +101,11 @@ class PitchConfig:
                      "ball_radius", "ball_mass"):
             check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
         check(self.goal_distance >= 2.0, "goal_distance", "must be >= 2 m")
-        check(self.shooter_start[0] < -0.3, "shooter_start", "the shooter must start behind the ball (x < -0.3)")
+        lo, hi = self.shooter_distance
+        check(1.0 <= lo <= hi <= 5.0, "shooter_distance", f"needs 1 <= low <= high <= 5 m, got {self.shooter_distance}")
+        check(0.0 <= self.shooter_bearing <= 0.6, "shooter_bearing", "must be in [0, 0.6] rad")
+        check(0.0 <= self.shooter_heading <= 0.5, "shooter_heading", "must be in [0, 0.5] rad")
+        check(abs(self.shooter_lateral) <= 0.5, "shooter_lateral", "must be within ±0.5 m")
         check(0 < self.keeper_x_offset < self.goal_distance - 1.0, "keeper_x_offset", "must put the keeper in front of the goal")
         half = self.goal_width / 2
         for c in self.region_centers:
@@ -112,7 +122,7 @@ class TimingConfig:
     physics_dt: float = _f(0.002, "physics timestep (s); 500 Hz by default")
     control_hz: float = _f(50.0, "S-WBC rate (Hz)")
     decision_hz: float = _f(10.0, "strategic decision rate (Hz)")
-    max_episode_s: float = _f(4.0, "episode time limit (s) before it ends as a miss/timeout")
+    max_episode_s: float = _f(5.5, "episode time limit (s) before it ends as a miss/timeout")
     initiator_delay_s: float = _f(0.1, "ℓ: initiator observation/actuation delay (s)")
     history_len: int = _f(8, "number of past decision-rate observations in each observation history")
 

@@ -154,13 +154,9 @@ class SkillController(ABC):
 
 class ShooterSkill(SkillController):
     """Common ground of the G1 shooting skills: the command is a lateral aim point ``target_y`` on the goal
-    plane, and a balance assist (``self.assist``, a :class:`swbc.assist.BalanceAssist`) reports its wrench."""
+    plane."""
 
     target_y: float
-    assist: Any
 
     def set_command(self, command: Any) -> None:
         self.target_y = float(expect_command(command, ShooterCommand, "shooter").target_y)
-
-    def assist_wrench(self) -> np.ndarray:
-        return self.assist.wrench()

@@ -1,115 +1,77 @@
-"""The phase-based motion generator of the reference shooting skill (G1, right-foot kick).
+"""The motion plan of the G1's run-up and right-foot kick: footsteps, their timing, the ZMP path.
 
-Phases (times from the episode start, :class:`KickTiming`)::
+Frames: the ball sits at ``ball`` (world); the *aim frame* has its origin at the ball centre's ground
+point and its x axis along the aim direction θ (the direction the ball should leave in). The shooter
+walks from wherever it stands to two final footholds given in the aim frame — the kicking (right) foot's
+last stance ``setup`` behind the ball and the plant (left) foot ``plant`` beside it — so that from the
+last steps on the feet are placed for the current aim (the body shows the side it is going to kick to).
 
-    shift1   double support, CoM moves over the left foot
-    step1    right foot steps to the run-up point behind the ball
-    shift2   double support, CoM moves over the right foot
-    step2    left foot steps to the plant point beside the ball
-    shift3   double support, CoM moves over the plant (left) foot
-    kick     right foot: back-lift, then a swing through the impact point whose position and approach
-             direction follow the current aim (re-planned every tick from the swing's current state)
-    follow   follow-through and set-down; CoM moves between the feet
+Step sequence: the feet alternate and the sequence ends with the right foot stepping to ``setup`` and
+then the left foot to ``plant``. Each foot's intermediate footholds lie evenly spaced on the straight
+line from its start to its final foothold, so the number of steps follows from the start distance:
+the fewest steps whose every foot displacement stays within :attr:`KickGeometry.max_stride`. The
+contact time therefore moves with the start pose (a farther start takes more steps).
 
-The run-up footsteps and the CoM are planned once at reset from the measured start pose: the CoM
-follows a linear-inverted-pendulum trajectory whose ZMP tracks the stance foot (least squares over the
-whole run-up, starting and ending at rest). Only the kick swing depends on the command.
+Timing (:class:`KickTiming`): a first weight shift, then every step is a single-support swing of
+``single`` s followed by a ``double`` s weight transfer. After the plant foot lands and the weight has
+moved onto it, the right leg kicks: back-swing, forward swing through the ball, follow-through,
+set-down. The ZMP rests on the stance foot during single support and moves linearly between the feet
+during double support (:meth:`RunupPlan.zmp_path`).
 
-Foot poses are poses of the sole-centre sites (``left_foot``/``right_foot``); the kicking surface is the
-front (toe) face of the right foot (sole box and upper box together: x = 0.13 m in the ankle_roll frame,
-0 … 4.4 cm above the sole), whose centre is :data:`TOE_OFFSET` from the site in the foot frame.
+Nothing here knows the controller: :class:`swbc.shooting.ShootingSWBC` asks the plan for footholds and
+phase times and rebuilds the ZMP path every tick (footholds move with the aim until they are landed).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse.linalg import spsolve
 
-GRAVITY = 9.81
-#: Centre of the toe face (sole box + upper box, 4.4 cm tall), in the foot-site frame.
+from swbc.wbc.gait import ZmpPath
+
+#: Centre of the toe face (sole box + upper box, 4.4 cm tall), in the foot-site frame (see swbc.robots.g1).
 TOE_OFFSET = np.array([0.09, 0.0, 0.022])
-
-
-def phase_starts(timing: object) -> dict[str, float]:
-    """Start time of each phase of a timing dataclass (its fields are the phase durations, in order),
-    plus ``end``."""
-    t, out = 0.0, {}
-    for f in fields(timing):
-        out[f.name] = t
-        t += getattr(timing, f.name)
-    out["end"] = t
-    return out
+LEFT, RIGHT = 0, 1
 
 
 @dataclass(frozen=True)
 class KickTiming:
     """Phase durations (s)."""
 
-    shift1: float = 0.35
-    step1: float = 0.40
-    shift2: float = 0.30
-    step2: float = 0.45
-    shift3: float = 0.30
-    backlift: float = 0.20
-    downswing: float = 0.25
-    follow: float = 0.15
-    setdown: float = 0.35
-
-    def starts(self) -> dict[str, float]:
-        return phase_starts(self)
+    shift: float = 0.5          # first weight shift onto the first stance foot, from rest
+    single: float = 0.40        # swing of one run-up step
+    double: float = 0.12        # weight transfer after each touchdown
+    transfer: float = 0.12      # weight transfer onto the plant foot before the kick leg lifts
+    backswing: float = 0.16     # kick foot from lift-off to the top of the back-swing
+    forward: float = 0.16       # from the top of the back-swing to the ball
+    through: float = 0.04       # the swing drives on at full speed this long past the ball
+    follow: float = 0.18        # follow-through past the ball
+    setdown: float = 0.25       # kick foot back to the ground
+    settle: float = 0.6         # double support after the set-down
 
 
 @dataclass(frozen=True)
 class KickGeometry:
-    """Where things go, relative to the ball (m); x toward the goal."""
+    """Where things go (m, rad), in the aim frame unless stated."""
 
-    runup: tuple[float, float] = (-0.40, 0.0)        # right foot site after step 1
-    plant: tuple[float, float] = (-0.22, 0.20)       # left (plant) foot site beside the ball
-    step_height: float = 0.07                        # swing-foot clearance of the run-up steps
-    touch_depth: float = 0.01                        # run-up steps aim this far into the ground
-    backlift: tuple[float, float] = (-0.30, 0.13)    # swing apex: (distance behind the impact site along
-    #                                                  the aim, site height)
-    backlift_speed: float = 0.3                      # forward site speed at the apex (m/s)
-    backlift_pitch: float = 0.45                     # toe-down foot pitch at the top of the back-lift (rad)
-    toe_height: float = 0.11                         # toe-face centre height at impact (= ball centre)
-    impact_speed: float = 2.0                        # planned site speed through the ball (m/s)
-    follow_dist: float = 0.20                        # follow-through past the impact site
-    setdown_dist: float = 0.12                       # where the kicking foot comes down, past the impact site
-    pelvis_height: float = 0.70
-    com_height: float = 0.62                         # LIPM height
-    aim_accel: float = 8.0                           # rad/s²: bound on how fast the swing can be re-aimed
-    aim_rate: float = 4.0                            # rad/s: bound on the re-aiming rate
-    yaw_trim: float = -0.006                            # rad: toe-face yaw offset at impact (calibration of
-    #                                                  the ball direction against the face direction)
-
-
-def min_jerk(s: float) -> tuple[float, float]:
-    """Min-jerk blend 10s³−15s⁴+6s⁵ and its derivative wrt s, for s clipped to [0, 1]."""
-    s = min(max(s, 0.0), 1.0)
-    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s), 30.0 * s * s * (1.0 - s) * (1.0 - s)
-
-
-def hermite(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, T: float, t: float
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """Cubic Hermite from (p0, v0) at 0 to (p1, v1) at T, evaluated at t: (position, velocity)."""
-    if T <= 1e-9:
-        return p1.copy(), v1.copy()
-    s = min(max(t / T, 0.0), 1.0)
-    h00 = 2 * s ** 3 - 3 * s ** 2 + 1
-    h10 = s ** 3 - 2 * s ** 2 + s
-    h01 = -2 * s ** 3 + 3 * s ** 2
-    h11 = s ** 3 - s ** 2
-    d00 = (6 * s ** 2 - 6 * s) / T
-    d10 = 3 * s ** 2 - 4 * s + 1
-    d01 = (-6 * s ** 2 + 6 * s) / T
-    d11 = 3 * s ** 2 - 2 * s
-    pos = h00 * p0 + h10 * T * v0 + h01 * p1 + h11 * T * v1
-    vel = d00 * p0 + d10 * v0 + d01 * p1 + d11 * v1
-    return pos, vel
+    setup: tuple[float, float] = (-0.32, 0.0)       # right (kicking) foot's last stance site
+    plant: tuple[float, float] = (-0.06, 0.21)      # left (plant) foot site beside the ball
+    half_width: float = 0.11                        # lateral offset of run-up footholds from the path
+    max_stride: float = 0.56                        # longest displacement of one foot in one step
+    max_step_adjust: float = 0.12                   # how far capture stepping may move a foothold (m, per axis)
+    step_height: float = 0.06                       # swing-foot clearance of a run-up step
+    touch_depth: float = 0.005                      # a run-up step aims this far into the ground (firm touchdown)
+    com_height: float = 0.64                        # LIPM height of the CoM
+    toe_height: float = 0.11                        # toe-face centre height at impact (= ball centre)
+    backswing: tuple[float, float] = (-0.40, 0.20)  # top of the back-swing: (along the aim from the impact
+    #                                                 site, site height)
+    backswing_pitch: float = 0.5                    # toe-down foot pitch at the top of the back-swing
+    impact_speed: float = 6.0                       # planned foot-site speed through the ball (m/s)
+    follow: tuple[float, float] = (0.30, 0.05)      # end of the follow-through: (past the impact site, height
+    #                                                 above it)
+    setdown: float = 0.25                           # where the kick foot comes down, past the impact site
 
 
 def aim_angle(target_y: float, ball_xy: np.ndarray, goal_x: float) -> float:
@@ -117,172 +79,182 @@ def aim_angle(target_y: float, ball_xy: np.ndarray, goal_x: float) -> float:
     return math.atan2(target_y - float(ball_xy[1]), goal_x - float(ball_xy[0]))
 
 
+def rot2(theta: float) -> np.ndarray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
 def impact_site(theta: float, ball: np.ndarray, ball_radius: float, toe_height: float) -> np.ndarray:
     """Right-foot site position at which the toe face, yawed to ``theta``, touches the ball's back."""
-    u = np.array([math.cos(theta), math.sin(theta), 0.0])
     c, s = math.cos(theta), math.sin(theta)
+    u = np.array([c, s, 0.0])
     toe = np.array([c * TOE_OFFSET[0] - s * TOE_OFFSET[1], s * TOE_OFFSET[0] + c * TOE_OFFSET[1], TOE_OFFSET[2]])
-    p = np.array([ball[0], ball[1], toe_height]) - ball_radius * u - toe
-    return p
+    return np.array([ball[0], ball[1], toe_height]) - ball_radius * u - toe
 
 
-def lipm_com(zmp: np.ndarray, weights: np.ndarray, c0: np.ndarray, v0: np.ndarray, dt: float, height: float,
-             smooth: float = 1e-4) -> np.ndarray:
-    """CoM (N×2) whose LIPM ZMP x − ẍ/ω² follows ``zmp`` (N×2) in weighted least squares.
+@dataclass
+class Step:
+    """One run-up step: which foot, when it lifts and lands, and whether its target follows the aim."""
 
-    Starts at ``c0`` with velocity ``v0`` and ends at rest; ``smooth`` weighs squared third differences.
-    """
-    n = len(zmp)
-    w2 = GRAVITY / height
-    k = 1.0 / (w2 * dt * dt)
-    big = 1e3
-    rows, cols, vals = [0, 1, 2, 2], [0, 1, n - 1, n - 2], [big, big, big, -big]
-    b = [big * c0, big * (c0 + v0 * dt), np.zeros(2)]
-    idx = np.arange(1, n - 1)
-    sw = np.sqrt(weights[1:n - 1])
-    r = 3 + idx - 1
-    for off, coef in ((0, 1.0 + 2.0 * k), (-1, -k), (1, -k)):
-        rows += list(r)
-        cols += list(idx + off)
-        vals += list(coef * sw)
-    b.extend(sw[:, None] * zmp[1:n - 1])
-    sj = math.sqrt(smooth)
-    jdx = np.arange(1, n - 2)
-    r = 3 + (n - 2) + jdx - 1
-    for off, coef in ((-1, -sj), (0, 3 * sj), (1, -3 * sj), (2, sj)):
-        rows += list(r)
-        cols += list(jdx + off)
-        vals += [coef] * len(jdx)
-    m = 3 + (n - 2) + max(n - 3, 0)
-    a = sparse.csr_matrix((vals, (rows, cols)), shape=(m, n))
-    b.append(np.zeros((m - 3 - (n - 2), 2)))
-    bb = np.vstack([np.atleast_2d(x) for x in b])
-    ata = (a.T @ a).tocsc()
-    atb = a.T @ bb
-    sol = np.column_stack([spsolve(ata, atb[:, j]) for j in range(2)])
-    return sol
+    side: int
+    lift: float
+    land: float
+    index: int          # this foot's j-th step (1-based) of ``count`` steps
+    count: int
 
 
 class RunupPlan:
-    """Footsteps, ZMP and CoM of the run-up (plain arrays, see :meth:`to_state`).
+    """Footsteps and phase times of one run-up and kick; plain arrays in :meth:`to_state`."""
 
-    ``anchor`` holds where each foot actually stands (latched at every touchdown); the CoM is re-planned
-    from the measured CoM state at every touchdown, toward the remaining planned footsteps.
-    """
-
-    def __init__(self, timing: KickTiming, geom: KickGeometry, dt: float) -> None:
+    def __init__(self, timing: KickTiming, geom: KickGeometry) -> None:
         self.timing = timing
         self.geom = geom
-        self.dt = dt
-        self.starts = timing.starts()
-        self.n = int(round(self.starts["end"] / dt)) + 1
-        self.anchor = np.zeros((2, 3))       # current stance positions of the sole sites (left, right)
-        self.anchor_yaw = np.zeros(2)
-        self.lift = np.zeros((2, 3))         # where each foot left the ground for its current swing
-        self.lift_yaw = np.zeros(2)
-        self.start = np.zeros((2, 2))        # start positions (for the ZMP schedule)
-        self.runup = np.zeros(3)
-        self.plant = np.zeros(3)
-        self.com = np.zeros((self.n, 2))
-        self.zmp = np.zeros((self.n, 2))
+        self.start = np.zeros((2, 2))      # feet sites at reset (left, right), xy
+        self.start_yaw = np.zeros(2)
+        self.ball = np.zeros(3)
+        self.steps: list[Step] = []
+        self.latched = np.zeros((0, 4))    # per step: (landed flag, x, y, yaw) where it actually landed
+        self.t_kick = 0.0                  # kick leg lift-off
 
-    def build(self, feet0: np.ndarray, yaw0: np.ndarray, com0: np.ndarray, ball: np.ndarray) -> None:
-        g = self.geom
-        self.anchor = np.array(feet0, dtype=float)
-        self.anchor[:, 2] = 0.0
-        self.anchor_yaw = np.array(yaw0, dtype=float)
-        self.lift = self.anchor.copy()
-        self.lift_yaw = self.anchor_yaw.copy()
-        self.start = self.anchor[:, :2].copy()
-        self.runup = np.array([ball[0] + g.runup[0], ball[1] + g.runup[1], 0.0])
-        self.plant = np.array([ball[0] + g.plant[0], ball[1] + g.plant[1], 0.0])
-        self.replan(0, np.asarray(com0[:2], dtype=float), np.zeros(2))
+    # ------------------------------------------------------------------ building
+    def build(self, feet_xy: np.ndarray, feet_yaw: np.ndarray, ball: np.ndarray, theta: float) -> None:
+        """Lay out the steps from the feet at ``feet_xy`` (2 × 2) for the aim ``theta``: the fewest steps
+        before the plant step whose footholds, spaced evenly from the start to the right foot's ``setup``,
+        keep every foot displacement within ``max_stride``; the plant step itself may be longer (the last
+        stride onto the plant foot)."""
+        self.start = np.array(feet_xy, dtype=float)
+        self.start_yaw = np.array(feet_yaw, dtype=float)
+        self.ball = np.array(ball, dtype=float)
+        g, tm = self.geom, self.timing
+        length = self._walk_length(theta)
+        n_before = max(1, math.ceil(2.0 * length / g.max_stride - 1e-9))   # steps before the plant step
+        side = RIGHT if n_before % 2 == 1 else LEFT                        # so that the last one is RIGHT
+        t = tm.shift
+        self.steps = []
+        for k in range(n_before + 1):
+            self.steps.append(Step(side, t, t + tm.single, k + 1, n_before))
+            t += tm.single + tm.double
+            side = 1 - side
+        self.latched = np.zeros((len(self.steps), 4))
+        self.t_kick = self.steps[-1].land + tm.transfer
 
-    def _schedule(self, right1: np.ndarray, left2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        st, tm = self.starts, self.timing
-        ts = np.arange(self.n) * self.dt
-        zmp = np.zeros((self.n, 2))
-        w = np.ones(self.n)
-        left0, right0 = self.start[0], self.start[1]
-        mid0 = 0.5 * (left0 + right0)
-        for i, t in enumerate(ts):
-            if t < st["step1"]:
-                s, _ = min_jerk((t - 0.1) / (st["step1"] - 0.15))
-                zmp[i] = (1 - s) * mid0 + s * left0
-                w[i] = 0.2
-            elif t < st["shift2"]:
-                zmp[i] = left0
-                w[i] = 5.0
-            elif t < st["step2"]:
-                s, _ = min_jerk((t - st["shift2"]) / tm.shift2)
-                zmp[i] = (1 - s) * left0 + s * right1
-                w[i] = 0.2
-            elif t < st["shift3"]:
-                zmp[i] = right1
-                w[i] = 5.0
-            elif t < st["backlift"]:
-                s, _ = min_jerk((t - st["shift3"]) / tm.shift3)
-                zmp[i] = (1 - s) * right1 + s * left2
-                w[i] = 0.2
-            else:
-                zmp[i] = left2
-                w[i] = 5.0
-        return zmp, w
+    def _walk_line(self, theta: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """(start midpoint, unit direction, length) of the line the run-up footholds are spaced along: from
+        the feet's midpoint to the point ``half_width`` left of the right foot's ``setup``."""
+        fin = self.finals(theta)
+        n_aim = np.array([-math.sin(theta), math.cos(theta)])
+        end = fin[RIGHT, :2] + self.geom.half_width * n_aim
+        mid = 0.5 * (self.start[LEFT] + self.start[RIGHT])
+        vec = end - mid
+        length = float(np.linalg.norm(vec))
+        return mid, vec / max(length, 1e-9), length
 
-    def replan(self, i0: int, c0: np.ndarray, v0: np.ndarray) -> None:
-        """Re-plan the CoM from grid index ``i0`` on, starting at (c0, v0), with the current anchors."""
-        st = self.starts
-        t0 = i0 * self.dt
-        right1 = self.anchor[1, :2] if t0 >= st["shift2"] else self.runup[:2]
-        left2 = self.anchor[0, :2] if t0 >= st["shift3"] else self.plant[:2]
-        zmp, w = self._schedule(right1, left2)
-        self.zmp = zmp
-        i0 = min(max(i0, 0), self.n - 3)
-        self.com[i0:] = lipm_com(zmp[i0:], w[i0:], c0, v0, self.dt, self.geom.com_height)
+    def _walk_length(self, theta: float) -> float:
+        return self._walk_line(theta)[2]
 
-    def touchdown(self, side: int, pos: np.ndarray, yaw: float) -> None:
-        self.anchor[side] = [pos[0], pos[1], 0.0]
-        self.anchor_yaw[side] = yaw
+    def finals(self, theta: float) -> np.ndarray:
+        """Final footholds (x, y, yaw) of the left (plant) and right (setup) foot for the aim ``theta``."""
+        r = rot2(theta)
+        b = self.ball[:2]
+        plant = b + r @ np.asarray(self.geom.plant)
+        setup = b + r @ np.asarray(self.geom.setup)
+        return np.array([[plant[0], plant[1], theta], [setup[0], setup[1], theta]])
 
-    def liftoff(self, side: int) -> None:
-        self.lift[side] = self.anchor[side]
-        self.lift_yaw[side] = self.anchor_yaw[side]
+    def foothold(self, k: int, theta: float) -> np.ndarray:
+        """(x, y, yaw) of step ``k``: where it landed once it has, else its target for the aim ``theta``.
+        Before the plant step the footholds advance evenly along the walk line, alternately
+        ``half_width`` left and right of it, the right foot ending on ``setup``; the last step is the
+        plant foot. The yaw turns from the start heading to the aim over the steps."""
+        if self.latched[k, 0]:
+            return self.latched[k, 1:].copy()
+        step = self.steps[k]
+        fin = self.finals(theta)
+        n_before = len(self.steps) - 1
+        yaw0 = float(np.mean(self.start_yaw))
+        if k == n_before:
+            return fin[LEFT].copy()
+        if k == n_before - 1:
+            return fin[RIGHT].copy()
+        mid, e, length = self._walk_line(theta)
+        a = (k + 1) / n_before
+        normal = np.array([-e[1], e[0]])
+        sign = 1.0 if step.side == LEFT else -1.0
+        xy = mid + a * length * e + sign * self.geom.half_width * normal
+        return np.array([xy[0], xy[1], yaw0 + a * _wrap(theta - yaw0)])
 
-    def com_at(self, t: float) -> np.ndarray:
-        i = t / self.dt
-        i0 = int(min(max(math.floor(i), 0), self.n - 1))
-        i1 = min(i0 + 1, self.n - 1)
-        a = min(max(i - i0, 0.0), 1.0)
-        return (1 - a) * self.com[i0] + a * self.com[i1]
+    def latch(self, k: int, xy: np.ndarray, yaw: float) -> None:
+        """Step ``k`` has landed at ``xy`` with ``yaw``: from now on it is a foothold, not a target."""
+        self.latched[k] = (1.0, float(xy[0]), float(xy[1]), float(yaw))
 
-    def step_foot(self, side: int, t: float) -> tuple[np.ndarray, float] | None:
-        """(site position, yaw) of a run-up foot at t, or None when the kick logic owns it."""
-        st, g, tm = self.starts, self.geom, self.timing
-        if side == 1:
-            if t >= st["backlift"]:
-                return None
-            if not st["step1"] <= t < st["shift2"]:
-                return self.anchor[1].copy(), float(self.anchor_yaw[1])
-            s, _ = min_jerk((t - st["step1"]) / tm.step1)
-            target, tyaw = self.runup, 0.0
-            side_lift, lift_yaw = self.lift[1], self.lift_yaw[1]
-        else:
-            if not st["step2"] <= t < st["shift3"]:
-                return self.anchor[0].copy(), float(self.anchor_yaw[0])
-            s, _ = min_jerk((t - st["step2"]) / tm.step2)
-            target, tyaw = self.plant, 0.0
-            side_lift, lift_yaw = self.lift[0], self.lift_yaw[0]
-        p = (1 - s) * side_lift + s * target
-        u = (t - (st["step1"] if side == 1 else st["step2"])) / (tm.step1 if side == 1 else tm.step2)
-        u = min(max(u, 0.0), 1.0)
-        p[2] = g.step_height * math.sin(math.pi * u) - g.touch_depth * s
-        return p, (1 - s) * lift_yaw + s * tyaw
+    def stance_foothold(self, side: int, t: float, theta: float) -> np.ndarray:
+        """(x, y, yaw) of foot ``side``'s most recent foothold at time ``t`` (its start before any step)."""
+        out = np.r_[self.start[side], self.start_yaw[side]]
+        for k, s in enumerate(self.steps):
+            if s.side == side and s.lift <= t:
+                out = self.foothold(k, theta)
+        return out
 
+    # ------------------------------------------------------------------ phases
+    def phase_times(self) -> dict[str, float]:
+        """Start times of the kick phases and the end of the plan."""
+        tm = self.timing
+        lift = self.t_kick
+        apex = lift + tm.backswing
+        impact = apex + tm.forward
+        follow = impact + tm.follow
+        down = follow + tm.setdown
+        return {"kick": lift, "apex": apex, "impact": impact, "follow": follow, "down": down,
+                "end": down + tm.settle}
+
+    def step_at(self, t: float, side: int) -> int | None:
+        """Index of the step of foot ``side`` that is swinging (or landing) at ``t``, if any."""
+        for k, s in enumerate(self.steps):
+            if s.side == side and s.lift <= t < s.land + self.timing.double:
+                return k
+        return None
+
+    def zmp_path(self, theta: float) -> ZmpPath:
+        """The ZMP path for the aim ``theta`` (landed footholds where steps have landed, targets otherwise):
+        from the feet's midpoint onto each stance foot in turn, then onto the plant foot for the kick,
+        then between the plant foot and the kick foot's set-down point."""
+        tm = self.timing
+        pos = {LEFT: self.start[LEFT].copy(), RIGHT: self.start[RIGHT].copy()}
+        kt = [0.0]
+        kp = [0.5 * (pos[LEFT] + pos[RIGHT])]
+        last = len(self.steps) - 1
+        for k, s in enumerate(self.steps):
+            stance = pos[1 - s.side]
+            kt += [s.lift, s.land]
+            kp += [stance.copy(), stance.copy()]
+            pos[s.side] = self.foothold(k, theta)[:2]
+            kt.append(s.land + (tm.double if k < last else tm.transfer))
+            kp.append(pos[s.side].copy())
+        ph = self.phase_times()
+        plant = pos[LEFT]
+        settle = 0.5 * (plant + self.kick_setdown(theta))
+        kt += [ph["down"], ph["down"] + tm.double, ph["end"]]
+        kp += [plant.copy(), settle, settle.copy()]
+        return ZmpPath(np.array(kt), np.array(kp))
+
+    def kick_setdown(self, theta: float) -> np.ndarray:
+        """Where the kick foot sets down after the follow-through (xy)."""
+        u = np.array([math.cos(theta), math.sin(theta)])
+        return self.ball[:2] + (self.geom.setdown - 0.2) * u
+
+    # ------------------------------------------------------------------ state
     def to_state(self) -> dict:
-        return {"anchor": self.anchor.copy(), "anchor_yaw": self.anchor_yaw.copy(), "lift": self.lift.copy(),
-                "lift_yaw": self.lift_yaw.copy(), "start": self.start.copy(), "runup": self.runup.copy(),
-                "plant": self.plant.copy(), "com": self.com.copy(), "zmp": self.zmp.copy()}
+        return {"start": self.start.copy(), "start_yaw": self.start_yaw.copy(), "ball": self.ball.copy(),
+                "latched": self.latched.copy(), "t_kick": float(self.t_kick),
+                "steps": np.array([[s.side, s.lift, s.land, s.index, s.count] for s in self.steps])}
 
-    def from_state(self, s: dict) -> None:
-        for key in ("anchor", "anchor_yaw", "lift", "lift_yaw", "start", "runup", "plant", "com", "zmp"):
-            setattr(self, key, np.array(s[key], dtype=float))
+    def from_state(self, state: dict) -> None:
+        self.start = np.array(state["start"], dtype=float)
+        self.start_yaw = np.array(state["start_yaw"], dtype=float)
+        self.ball = np.array(state["ball"], dtype=float)
+        self.latched = np.array(state["latched"], dtype=float)
+        self.t_kick = float(state["t_kick"])
+        self.steps = [Step(int(r[0]), float(r[1]), float(r[2]), int(r[3]), int(r[4])) for r in state["steps"]]
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

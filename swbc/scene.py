@@ -95,13 +95,25 @@ def add_pitch(spec: mujoco.MjSpec, pitch: PitchConfig) -> None:
     bg.mass = m
 
 
+def shooter_start(pitch: PitchConfig, u_distance: float, u_bearing: float, u_heading: float
+                  ) -> tuple[float, float, float]:
+    """The shooter's start (x, y, yaw) for three uniform draws in [0, 1] (0.5, 0.5, 0.5: the nominal start):
+    a distance in ``pitch.shooter_distance`` behind the ball at a bearing within ±``shooter_bearing``,
+    shifted by ``shooter_lateral``, heading toward the goal within ±``shooter_heading``."""
+    lo, hi = pitch.shooter_distance
+    dist = lo + (hi - lo) * u_distance
+    bearing = pitch.shooter_bearing * (2.0 * u_bearing - 1.0)
+    heading = pitch.shooter_heading * (2.0 * u_heading - 1.0)
+    return (-dist * math.cos(bearing), dist * math.sin(bearing) + pitch.shooter_lateral, heading)
+
+
 def build_scene(cfg: EnvConfig) -> tuple[mujoco.MjModel, SceneInfo]:
     """Compile the whole scene for ``cfg`` and return the model with its :class:`SceneInfo`."""
     spec = mujoco.MjSpec()
     spec.modelname = "penalty"
     add_pitch(spec, cfg.pitch)
     spec.option.timestep = cfg.timing.physics_dt
-    g1_start = (cfg.pitch.shooter_start[0], cfg.pitch.shooter_start[1], cfg.pitch.shooter_start[2])
+    g1_start = shooter_start(cfg.pitch, 0.5, 0.5, 0.5)
     go2_start = (cfg.pitch.goal_distance - cfg.pitch.keeper_x_offset, 0.0, cfg.pitch.keeper_yaw)
     g1.build(spec, params=cfg.robots, pos=(g1_start[0], g1_start[1], g1.STAND_HEIGHT), yaw=g1_start[2])
     go2.build(spec, params=cfg.robots, pos=(go2_start[0], go2_start[1], go2.STAND_HEIGHT), yaw=go2_start[2])

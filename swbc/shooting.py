@@ -1,144 +1,167 @@
-"""ShootingSWBC: the reference (model-based) shooting skill of the G1.
+"""ShootingSWBC: the G1's reference shooting skill — a run-up and a right-foot kick on a whole-body QP.
 
-From a standing start behind the ball: two run-up steps (right foot, then the left foot planted beside
-the ball) and a right-foot toe kick whose impact point and approach direction follow the current aim
-``ShooterCommand.target_y`` (see :mod:`swbc.kick_plan`). Every control tick:
+Every 50 Hz control tick the skill
 
-1. the motion generator gives the planned whole-body motion: pelvis orientation (upright, facing +x) and
-   height, the CoM (a LIPM trajectory over the run-up footsteps, planned at reset and re-planned from its
-   own state when a foot touches down where it actually landed) and both foot poses;
-2. the swing is laid out in the vertical plane through the ball along the *aim reference*: a back-lift,
-   a straight drive along the aim through the impact point (toe face level, yawed along the aim, its
-   centre at the ball-centre height) and a follow-through. The aim reference follows the commanded aim
-   at every tick, with bounded angular rate and acceleration (:attr:`KickGeometry.aim_accel`): the swing
-   can be re-aimed only as fast as a leg that is already swinging can be redirected, and its turning
-   has to be stopped by contact (a foot still turning sweeps the ball sideways). A revision that comes
-   too late is carried out only partly: that is where the commitment comes from (no rule ignores a
-   command). From the downswing on, the foot's target is corrected by its measured yaw and cross-line
-   errors, so that the toe face meets the ball square and centred;
-3. differential IK (:class:`swbc.ik.LegIK`) turns the plan into leg joint angles, with the pelvis on its
-   plan and the CoM target pushed past the plan by the measured CoM error (:attr:`k_com_fb`), so that
-   the stance legs drive the body onto its CoM trajectory; the swing leg of the kick is solved from the
-   measured pelvis pose, so the foot goes where it should in the world even when the body sways;
-4. gravity (static contact-wrench split) and swing inertial feed-forward torques and the reference joint
-   velocities are folded into the position targets, which are rate-limited to the joint speed limits
-   (:data:`swbc.robots.g1.VELOCITY_LIMITS`) and written to the torque-limited position servos;
-5. a bounded balance assist (:class:`swbc.assist.BalanceAssist`) applies a torque about the pelvis toward
-   upright and facing the goal — no force (:data:`ASSIST_GAINS`); it is reported every tick through
-   :meth:`assist_wrench` and summed by the env as assist (angular) impulse. Without it the G1 falls in
-   its second step.
+1. reads the robot's dynamics from MuJoCo (:class:`swbc.wbc.robot.RobotState`: mass matrix, bias forces,
+   Jacobians of the soles, pelvis and torso, CoM, centroidal angular momentum) and which soles touch the
+   ground;
+2. advances the plan (:class:`swbc.kick_plan.RunupPlan`): footholds follow the current aim until they are
+   landed (a landed foot is latched where it actually is); the CoM follows the DCM of the ZMP path over
+   the footholds (:mod:`swbc.wbc.gait`) with DCM feedback, and a swinging foot's foothold moves by the DCM
+   error it will have grown to at touchdown (capture stepping);
+3. sets the tasks: stance soles stay put; a run-up swing foot follows a smooth curve to its foothold; the
+   kicking foot swings back, then through the ball toward the current aim; pelvis and torso stay upright
+   and turn toward the aim (so the body shows the side it kicks to); joints relax toward a stand posture;
+4. solves one QP over joint accelerations and sole-corner forces (:class:`swbc.wbc.qp.WholeBodyQP`) with
+   the exact floating-base dynamics, friction pyramids and every motor's torque–speed envelope at the
+   joint's current speed;
+5. sends the QP's joint torques as the motors' feed-forward, their PD holding the measured joint state
+   (:meth:`RobotHandle.write_command`): within the 20 ms tick the PD damps whatever the held torque does
+   not account for.
+
+No external wrench touches the robot. Where the commitment comes from: at every tick the kicking foot is
+re-planned from its *measured* position and velocity to the impact point and direction of the current
+aim, to be reached at the planned contact time (a quintic in time), and the QP asks the body for that
+motion inside the motors' envelopes and the stance foot's friction and CoP limits. A revision that comes
+late needs a larger acceleration the later it comes; once it needs more than the swinging leg's motors
+and the balance of the one-footed body can give, the foot arrives only part-way turned and the ball
+goes where the foot actually meets it. Nothing caps how fast the aim may change, and no rule stops
+listening to it.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from configs.schema import EnvConfig
-from swbc.assist import AssistGains, BalanceAssist
 from swbc.core import RobotHandle, ShooterSkill, StateBlob
-from swbc.ik import LegIK, yaw_pitch_mat
-from swbc.kick_plan import (
-    TOE_OFFSET,
-    KickGeometry,
-    KickTiming,
-    RunupPlan,
-    aim_angle,
-    hermite,
-    impact_site,
-    min_jerk,
-)
+from swbc.kick_plan import LEFT, RIGHT, KickGeometry, KickTiming, RunupPlan, aim_angle, impact_site
 from swbc.robots import g1
+from swbc.robots.common import envelope_limits
 from swbc.scene import SceneInfo
+from swbc.wbc.gait import dcm_at, dcm_knots, lipm_omega, poly_eval, quintic
+from swbc.wbc.qp import GRAVITY, WholeBodyQP
+from swbc.wbc.robot import RobotState
 
-_LEGS = slice(0, 12)
-_EYE = np.eye(3)
-_TOE_Z = float(TOE_OFFSET[2])
-
-#: Assist gains (per kg): uprightness and yaw of the pelvis only — no force. The CoM is tracked by the
-#: legs themselves (:attr:`ShootingSWBC.k_com_fb`); the G1 still needs a bounded torque about its pelvis
-#: to keep its trunk upright through the run-up and kick (without it, it falls in the second step). The
-#: wrench is held for a whole 20 ms control tick, so the damping stays well inside the discrete-time
-#: stability bound (kd·dt / effective inertia < 1).
-ASSIST_GAINS = AssistGains(kp_height=0.0, kd_height=0.0, kp_xy=0.0, kd_xy=0.0,
-                           kp_tilt=20.0, kd_tilt=0.2, kp_yaw=4.0, kd_yaw=0.25)
+#: QP contact points: the sole patch's corners (site frame), shrunk to keep the CoP off the edges.
+SOLE_HALF = (0.09, 0.03)
+COP_MARGIN = 0.85
+#: A swing foot joins the stance set at its planned touchdown once its sole touches the ground, or this
+#: long after it (s) in any case.
+LANDING_GRACE = 0.06
+FRAMES = ("pelvis", g1.TORSO_BODY)
 
 
-def _yaw_of(mat: np.ndarray) -> float:
-    return math.atan2(mat[1, 0], mat[0, 0])
+@dataclass(frozen=True)
+class WbcGains:
+    """Task weights and feedback gains of the whole-body QP (controller design, not body facts)."""
+
+    w_stance: float = 100.0
+    kd_stance: float = 20.0
+    w_swing: float = 30.0            # run-up swing foot
+    kp_swing: float = 400.0
+    kd_swing: float = 40.0
+    w_kick: float = 100.0            # kicking foot
+    kp_kick_rot: float = 300.0
+    kd_kick_rot: float = 35.0
+    w_trunk: float = 10.0            # pelvis and torso orientation
+    kp_trunk: float = 100.0
+    kd_trunk: float = 20.0
+    w_yaw: float = 10.0              # their yaw (the kick direction follows the pelvis yaw)
+    kp_yaw: float = 100.0
+    kd_yaw: float = 20.0
+    w_com: float = 1.0
+    k_dcm: float = 2.0               # DCM error feedback, in units of ω
+    kp_height: float = 50.0
+    kd_height: float = 14.0
+    w_momentum: float = 0.2
+    kd_momentum: float = 2.0
+    w_posture_legs: float = 0.05
+    w_posture: float = 0.5
+    kp_posture: float = 50.0
+    kd_posture: float = 10.0
+    mu: float = 0.7                  # friction pyramid (inner, of the soles' 1.0)
+    torque_margin: float = 0.95      # fraction of the envelope the QP may plan with
+    landing_speed: float = 0.3       # descent speed of a foot that has not touched down by its time
+
+
+def _yaw(rot: np.ndarray) -> float:
+    return math.atan2(rot[1, 0], rot[0, 0])
 
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _rotz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _roty(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def orientation_error(rot: np.ndarray, des: np.ndarray) -> np.ndarray:
+    """Rotation vector (world frame, small-angle form) from ``rot`` to ``des``."""
+    e = des @ rot.T
+    return 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
+
+
 class ShootingSWBC(ShooterSkill):
-    """Run-up and aimed right-foot kick; see the module docstring."""
+    """Run-up and aimed right-foot kick on a whole-body QP; see the module docstring."""
 
     def __init__(self, handle: RobotHandle, cfg: EnvConfig, scene: SceneInfo,
                  timing: KickTiming | None = None, geometry: KickGeometry | None = None,
-                 use_assist: bool = True) -> None:
+                 gains: WbcGains | None = None) -> None:
         self.handle = handle
         self.cfg = cfg
         self.scene = scene
         self.timing = timing or KickTiming()
         self.geom = geometry or KickGeometry()
+        self.gains = gains or WbcGains()
         self.dt = 1.0 / cfg.timing.control_hz
-        self.ik = LegIK(cfg.robots)
-        self.plan = RunupPlan(self.timing, self.geom, self.dt)
-        self.starts = self.timing.starts()
         self.goal_x = cfg.pitch.goal_distance
         self.ball_radius = cfg.pitch.ball_radius
-        self.kp = np.asarray(g1.KP)
-        self.kd = np.asarray(g1.KD)
-        self.vmax = np.asarray(g1.VELOCITY_LIMITS)
-        self.lo = np.asarray([r[0] for r in g1.JOINT_RANGES])
-        self.hi = np.asarray([r[1] for r in g1.JOINT_RANGES])
+        self.omega = lipm_omega(self.geom.com_height)
+        self.plan = RunupPlan(self.timing, self.geom)
         self.stand = np.asarray(g1.STAND_QPOS, dtype=float)
-        frac = cfg.skills.max_assist_fraction if use_assist else 0.0
-        self.assist = BalanceAssist(handle, frac, ASSIST_GAINS)
-        self._site_ids: list[int] | None = None
-        self.swing_from_measured = True     # solve the kicking leg from the measured pelvis pose
-        self.k_id = 1.0                     # weight of the swing-leg inertial feed-forward
-        self.kd_ff = 1.0                    # weight of the reference-velocity term kd·q̇_ref/kp
-        self.k_yaw_fb = 1.5                 # kicking-foot yaw feedback gain (downswing on)
-        self.k_com_fb = 2.0                 # CoM error feedback gain through the leg IK
-        self.k_lat_fb = 1.0                 # kicking-foot lateral (across the aim) feedback gain (downswing on)
-        self._foot_yaw = 0.0                # measured kicking-foot yaw, refreshed every tick
-        self._foot_pos = np.zeros(3)        # measured kicking-foot site position, refreshed every tick
-        self._t_touch = {1: int(round(self.starts["shift2"] / self.dt)),
-                         0: int(round(self.starts["shift3"] / self.dt))}
+        sx, sy = SOLE_HALF[0] * COP_MARGIN, SOLE_HALF[1] * COP_MARGIN
+        corners = np.array([[x, y, 0.0] for x in (-sx, sx) for y in (-sy, sy)])
+        self.qp = WholeBodyQP(len(handle.dof_adr), corners, mu=self.gains.mu)
+        self._rs: RobotState | None = None
+        self._geoms: tuple[np.ndarray, int] | None = None
+        nj = len(handle.dof_adr) - 6
+        self._posture_jac = np.zeros((nj, nj + 6))
+        self._posture_jac[:, 6:] = np.eye(nj)
+        self._posture_w = np.full(nj, self.gains.w_posture)
+        self._posture_w[:12] = self.gains.w_posture_legs
         self._init_state()
 
     # ------------------------------------------------------------------ state
     def _init_state(self) -> None:
         self.tick = 0
         self.target_y = 0.0
-        self.ball = np.zeros(3)
-        self.aim_ref = 0.0
-        self.aim_vel = 0.0
-        self.q_ik = self.stand.copy()
-        self.q_sw = self.stand.copy()
-        self.q_ref = self.stand.copy()
-        self.qd_prev = np.zeros(len(self.stand))
-        self.base_ik = np.array([0.0, 0.0, g1.STAND_HEIGHT])
-        self.targets = self.stand.copy()
-        self.height0 = g1.STAND_HEIGHT
-        self.swing_p = np.zeros(3)          # the kicking foot's reference site position (telemetry, tests)
+        self.contact = np.ones(2, dtype=bool)          # soles in stance (the QP's contact set)
+        self.swing_ref = np.zeros((2, 3, 3))           # per foot: (position, velocity, acceleration) of the run-up swing
+        self.swing_yaw = np.zeros((2, 3))              # per foot: (yaw, rate, acceleration)
+        self.kick_acc = np.zeros(3)                    # last commanded kicking-foot acceleration
+        self.kick_yaw = 0.0                            # direction of the kick at the last tick (pelvis yaw)
 
-    _ARRAYS = ("ball", "q_ik", "q_sw", "q_ref", "qd_prev", "base_ik", "targets", "swing_p")
-    _FLOATS = ("target_y", "aim_ref", "aim_vel", "height0")
+    _ARRAYS = ("contact", "swing_ref", "swing_yaw", "kick_acc")
+    _FLOATS = ("target_y", "kick_yaw")
 
     def get_state(self) -> StateBlob:
-        out: StateBlob = {"tick": int(self.tick)}
+        out: StateBlob = {"tick": int(self.tick), "plan": self.plan.to_state()}
         for k in self._FLOATS:
             out[k] = float(getattr(self, k))
         for k in self._ARRAYS:
             out[k] = getattr(self, k).copy()
-        out["plan"] = self.plan.to_state()
-        out["assist_last"] = self.assist.wrench()
         return out
 
     def set_state(self, state: StateBlob) -> None:
@@ -146,212 +169,224 @@ class ShootingSWBC(ShooterSkill):
         for k in self._FLOATS:
             setattr(self, k, float(state[k]))
         for k in self._ARRAYS:
-            setattr(self, k, np.array(state[k], dtype=float))
+            setattr(self, k, np.array(state[k], dtype=getattr(self, k).dtype))
         self.plan.from_state(state["plan"])
-        self.assist._last = np.array(state["assist_last"], dtype=float)
 
-    def _sites(self, model: mujoco.MjModel) -> list[int]:
-        """Foot site ids (looked up once per model; not episode state, so set_state needs no reset)."""
-        if self._site_ids is None:
-            self._site_ids = [model.site(n).id for n in g1.FOOT_SITES]
-        return self._site_ids
+    def _bind(self, model: mujoco.MjModel) -> RobotState:
+        """Per-model lookups (not episode state, so :meth:`set_state` needs no reset)."""
+        if self._rs is None or self._rs.model is not model:
+            self._rs = RobotState(model, self.handle, g1.FOOT_SITES, FRAMES)
+            feet = np.array([model.geom(n).id for n in g1.FOOT_GEOMS])
+            ground = model.geom("ground").id if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ground") >= 0 \
+                else model.geom("floor").id
+            self._geoms = (feet, ground)
+        return self._rs
 
     # ------------------------------------------------------------------ interface
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
         self._init_state()
-        sites = self._sites(model)
+        rs = self._bind(model)
+        rs.update(data)
         sc = self.scene
-        self.ball = data.qpos[sc.ball_qpos:sc.ball_qpos + 3].copy()
-        feet = np.array([data.site_xpos[s] for s in sites])
-        yaws = np.array([_yaw_of(data.site_xmat[s].reshape(3, 3)) for s in sites])
-        com = data.subtree_com[self.handle.root_body].copy()
-        self.plan.build(feet, yaws, com, self.ball)
-        self.height0 = float(data.qpos[self.handle.qpos_adr[2]])
-        self.q_ik = self.handle.joint_qpos(data).copy()
-        self.q_sw = self.q_ik.copy()
-        self.q_ref = self.q_ik.copy()
-        self.base_ik = data.qpos[self.handle.qpos_adr[:3]].copy()
-        self.targets = self.handle.read_command(data)[0]
-        self.swing_p = self.plan.anchor[1].copy()
-        self.assist.clear(data)
+        self.plan.ball = data.qpos[sc.ball_qpos:sc.ball_qpos + 3].copy()
+        ball = self.plan.ball
+        feet = np.array([rs.frames[n].pos[:2] for n in g1.FOOT_SITES])
+        yaws = np.array([_yaw(rs.frames[n].rot) for n in g1.FOOT_SITES])
+        self.plan.build(feet, yaws, ball, self.aim())
+        for side, n in enumerate(g1.FOOT_SITES):
+            self.swing_ref[side, 0] = rs.frames[n].pos
+            self.swing_yaw[side, 0] = yaws[side]
+        self.kick_yaw = _yaw(rs.frames["pelvis"].rot)
 
     def info(self) -> dict[str, float]:
-        return {"t": self.tick * self.dt, "aim": self.aim(), "aim_ref": self.aim_ref}
+        return {"t": self.tick * self.dt, "aim": self.aim(), "kick_yaw": self.kick_yaw}
 
     def aim(self) -> float:
         """Ball direction (rad) the current command asks for."""
-        return aim_angle(self.target_y, self.ball[:2], self.goal_x)
+        return aim_angle(self.target_y, self.plan.ball[:2], self.goal_x)
 
-    # ------------------------------------------------------------------ aim reference
-    def _steer(self) -> None:
-        """Move the aim reference one tick toward the commanded aim, rate- and acceleration-bounded.
+    def contact_time(self) -> float:
+        """Planned time (s from reset) of the foot–ball contact."""
+        return self.plan.phase_times()["impact"]
 
-        Two limits on the reference's angular velocity: it can still stop on the target (discrete-time
-        braking distance, so it does not overshoot), and until the nominal contact it can still stop by
-        contact (a strike with the swing still turning sweeps the ball sideways). A revision that comes
-        too late is therefore carried out only partly, and the swing arrives at the ball turned as far
-        as the bounds allowed, not turning."""
-        g, dt = self.geom, self.dt
-        if self.tick == 0:
-            self.aim_ref, self.aim_vel = self.aim(), 0.0
-            return
-        e = _wrap(self.aim() - self.aim_ref)
-        adt = g.aim_accel * dt
-        # largest speed n·a·dt whose tick-by-tick braking (n−1 + n−2 + … ) a·dt² covers at most |e|
-        v_stop = adt * (math.sqrt(0.25 + 2.0 * abs(e) / (adt * dt)) - 0.5)
-        ticks_left = (self.starts["follow"] - self.tick * dt) / dt - 1.0
-        v_contact = adt * max(ticks_left, 0.0) if ticks_left > -1.0 else math.inf
-        v_des = math.copysign(min(v_stop, g.aim_rate, abs(e) / dt, v_contact), e)
-        dv = min(max(v_des - self.aim_vel, -adt), adt)
-        self.aim_vel += dv
-        self.aim_ref += self.aim_vel * dt
-
-    # ------------------------------------------------------------------ the kick swing
-    def _kick_profile(self, t: float) -> tuple[float, float, float, float]:
-        """(s, z, ṡ, ż) of the kicking-foot site from the downswing on: s along the aim from the impact
-        site, z the site height. Depends on time only; the aim rotates the plane it lies in."""
-        st, g, tm = self.starts, self.geom, self.timing
-        z_imp = g.toe_height - _TOE_Z
-        s_a, z_a = g.backlift
-        if t < st["follow"]:
-            tau, T = t - st["downswing"], tm.downswing
-            (s, z), (sd, zd) = hermite(np.array([s_a, z_a]), np.array([g.backlift_speed, 0.0]),
-                                       np.array([0.0, z_imp]), np.array([g.impact_speed, 0.0]), T, tau)
-        elif t < st["setdown"]:
-            tau, T = t - st["follow"], tm.follow
-            (s, z), (sd, zd) = hermite(np.array([0.0, z_imp]), np.array([g.impact_speed, 0.0]),
-                                       np.array([g.follow_dist, z_imp]), np.zeros(2), T, tau)
-        else:
-            tau, T = t - st["setdown"], tm.setdown
-            (s, z), (sd, zd) = hermite(np.array([g.follow_dist, z_imp]), np.zeros(2),
-                                       np.array([g.setdown_dist, -g.touch_depth]), np.zeros(2), T, tau)
-        return float(s), float(z), float(sd), float(zd)
-
-    def _kick_foot(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(site position, rotation) of the kicking foot at t ≥ the back-lift start."""
-        st, g, tm = self.starts, self.geom, self.timing
-        a = self.aim_ref
-        u = np.array([math.cos(a), math.sin(a), 0.0])
-        imp = impact_site(a, self.ball, self.ball_radius, g.toe_height)
-        if t < st["downswing"]:
-            tau = t - st["backlift"]
-            start = self.plan.anchor[1]
-            apex = imp + g.backlift[0] * u
-            apex[2] = g.backlift[1]
-            p, _ = hermite(start, np.zeros(3), apex, g.backlift_speed * u, tm.backlift, tau)
-            x = min(max(tau / tm.backlift, 0.0), 1.0)
-            p[2] = g.backlift[1] * math.sin(0.5 * math.pi * x)
-            s_yaw, _ = min_jerk(x)
-            yaw = float(self.plan.anchor_yaw[1]) + s_yaw * _wrap(a - float(self.plan.anchor_yaw[1]))
-        else:
-            s, z, _, _ = self._kick_profile(t)
-            p = imp + s * u
-            p[2] = z
-            # a swing that lags across the line strikes the ball off the toe face's centre: correct the
-            # target by the measured cross-line error of this tick (the same feedback as the yaw's)
-            n = np.array([-u[1], u[0], 0.0])
-            p = p + self.k_lat_fb * float(np.dot(p - self._foot_pos, n)) * n
-            # the foot's yaw lags and overshoots in the fast swing: correct the target by the measured
-            # yaw error of this tick (proportional feedback on the world foot yaw)
-            face = a + self.geom.yaw_trim
-            yaw = face + self.k_yaw_fb * _wrap(face - self._foot_yaw)
-        self.swing_p = p.copy()
-        return p, yaw_pitch_mat(yaw, self._kick_pitch(t))
-
-    def _kick_pitch(self, t: float) -> float:
-        """Toe-down pitch of the kicking foot: up during the back-lift (the ankle range does not allow a
-        flat foot behind the body), flat (toe face vertical) from the middle of the downswing on."""
-        st, g = self.starts, self.geom
-        t0 = st["backlift"]
-        t1 = st["downswing"] + 0.5 * self.timing.downswing
-        if not t0 <= t < t1:
-            return 0.0
-        return g.backlift_pitch * math.sin(math.pi * (t - t0) / (t1 - t0))
-
-    def _swing_leg(self, t: float) -> int | None:
-        st = self.starts
-        if st["step1"] <= t < st["shift2"] or st["backlift"] <= t < st["end"]:
-            return 1
-        if st["step2"] <= t < st["shift3"]:
-            return 0
-        return None
-
-    def _support(self, t: float, com: np.ndarray, feet: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
-        """Share of the weight on the (left, right) foot: the swing foot carries none; in double support
-        the split follows where the planned CoM lies between the feet."""
-        swing = self._swing_leg(t)
-        if swing == 1:
-            return 1.0, 0.0
-        if swing == 0:
-            return 0.0, 1.0
-        lf, rf = feet[0][:2], feet[1][:2]
-        d = rf - lf
-        # python min/max instead of np.clip on a scalar (same value; a ±0 weight is a swing foot either way)
-        a = float(min(max(float(np.dot(com - lf, d)) / max(float(np.dot(d, d)), 1e-9), 0.0), 1.0))
-        return 1.0 - a, a
+    # ------------------------------------------------------------------ contacts
+    def _sole_contacts(self, data: mujoco.MjData) -> np.ndarray:
+        """Number of sole–ground contact points per foot in the current MuJoCo contact set."""
+        feet, ground = self._geoms
+        out = np.zeros(2, dtype=int)
+        for i in range(data.ncon):
+            c = data.contact[i]
+            for side in (LEFT, RIGHT):
+                if (c.geom1 == feet[side] and c.geom2 == ground) or (c.geom2 == feet[side] and c.geom1 == ground):
+                    out[side] += 1
+        return out
 
     # ------------------------------------------------------------------ control tick
     def act(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        rs = self._bind(model)
+        rs.update(data)
         t = self.tick * self.dt
-        root = self.handle.root_body
-        self._steer()
-        sites = self._sites(model)
-        self._foot_yaw = _yaw_of(data.site_xmat[sites[1]].reshape(3, 3))
-        self._foot_pos = data.site_xpos[sites[1]].copy()
-        # touchdowns: latch where the foot actually landed; re-plan the CoM from its planned state
-        for side in (1, 0):
-            if self.tick == self._t_touch[side]:
-                s_id = sites[side]
-                self.plan.touchdown(side, data.site_xpos[s_id], _yaw_of(data.site_xmat[s_id].reshape(3, 3)))
-                i = self.tick
-                c0 = self.plan.com[i].copy()
-                v0 = (self.plan.com[i + 1] - self.plan.com[i]) / self.dt
-                self.plan.replan(i, c0, v0)
-        s_h, _ = min_jerk(t / max(self.timing.shift1, 1e-6))
-        height = (1 - s_h) * self.height0 + s_h * self.geom.pelvis_height
-        com = self.plan.com_at(t)
-        if self.k_com_fb > 0:
-            # CoM feedback through the legs: aim the whole-body IK past the plan by the measured CoM error
-            com_meas = data.subtree_com[root][:2]
-            com = com + self.k_com_fb * (com - com_meas)
-        left = self.plan.step_foot(0, t)
-        right = self.plan.step_foot(1, t)
-        l_pose = (left[0], yaw_pitch_mat(left[1]))
-        r_pose = (right[0], yaw_pitch_mat(right[1])) if right is not None else self._kick_foot(t)
-        feet = (l_pose, r_pose)
-        base, q = self.ik.solve_body(com, height, _EYE, self.q_ik, feet, self.base_ik, com_iters=1, leg_iters=2)
-        q_ref = q.copy()
-        swing = self._swing_leg(t)
-        kicking = swing == 1 and t >= self.starts["backlift"]
-        if kicking and self.swing_from_measured:
-            pel_pos = data.qpos[self.handle.qpos_adr[:3]].copy()
-            pel_mat = data.xmat[root].reshape(3, 3).copy()
-            q_sw = self.ik.solve_legs(pel_pos, pel_mat, self.q_sw, feet, iters=2, legs=(1,))
-            self.q_sw = q_sw
-            q = q.copy()
-            q[6:12] = q_sw[6:12]
-            self.ik.set_pose(base, _EYE, q_ref)
-        else:
-            self.q_sw = q.copy()
-        base_vel = (base - self.base_ik) / self.dt if self.tick > 0 else np.zeros(3)
-        qd = (q_ref - self.q_ref) / self.dt if self.tick > 0 else np.zeros_like(q)
-        qdd = (qd - self.qd_prev) / self.dt if self.tick > 1 else np.zeros_like(q)
-        self.qd_prev = qd
-        self.q_ref = q_ref
-        self.q_ik, self.base_ik = q_ref, base
-        tau = self.ik.static_torques(self._support(t, com, (l_pose[0], r_pose[0])))
-        if swing is not None and self.k_id > 0:
-            sl = slice(6 * swing, 6 * swing + 6)
-            tau[sl] += self.k_id * self.ik.swing_torques(swing, qd, qdd)
-        desired = self.stand.copy()
-        desired[_LEGS] = q[_LEGS]
-        desired = desired + (tau + self.kd_ff * self.kd * qd) / self.kp
-        step = self.vmax * self.dt
-        new = self.targets + np.clip(desired - self.targets, -step, step)
-        self.targets = np.clip(new, self.lo, self.hi)
-        self.handle.write_command(data, self.targets)
-        if self.assist.enabled:
-            self.assist.apply(data, height=float(base[2]), xy=base[:2], yaw=0.0, velocity=base_vel)
-        else:
-            self.assist.clear(data)
+        theta = self.aim()
+        touching = self._sole_contacts(data)
+        plan, ph = self.plan, self.plan.phase_times()
+        g = self.gains
+        w = self.omega
+        path = plan.zmp_path(theta)
+        xi_ref, xid_ref = dcm_at(path, dcm_knots(path, w), w, t)
+        xi = rs.com[:2] + rs.com_vel[:2] / w
+        motion: list = []
+        stance: dict = {}
+        for side, name in enumerate(g1.FOOT_SITES):
+            f = rs.frames[name]
+            k = plan.step_at(t, side)
+            kicking = side == RIGHT and t >= ph["kick"]
+            if kicking:
+                swinging = t < ph["down"] or touching[side] < 3
+                if swinging:
+                    self.contact[side] = False
+                    motion.append(self._kick_task(f, t, ph, rs))
+                    continue
+                self.contact[side] = True
+            elif k is not None:
+                step = plan.steps[k]
+                landed = (t >= step.land and touching[side] >= 1) or t >= step.land + LANDING_GRACE
+                if not landed:
+                    if self.contact[side] and t >= step.lift:
+                        self._start_swing(side, f)
+                    self.contact[side] = False
+                    target = plan.foothold(k, theta)
+                    # capture stepping: move the foothold by the DCM error it will have grown to at touchdown
+                    adj = (xi - xi_ref) * math.exp(w * max(step.land - t, 0.0))
+                    target[:2] += np.clip(adj, -self.geom.max_step_adjust, self.geom.max_step_adjust)
+                    motion.append(self._swing_task(side, f, t, step, target))
+                    continue
+                if not self.contact[side]:
+                    plan.latch(k, f.pos[:2], _yaw(f.rot))
+                self.contact[side] = True
+            self.contact[side] = True
+            stance[name] = (f.jac, f.rot, f.pos)
+            motion.append((f.jac, -f.jdv - g.kd_stance * f.vel, g.w_stance))
+        motion += self._trunk_tasks(rs, t, theta)
+        motion.append((self._posture_jac, g.kp_posture * (self.stand - rs.q) - g.kd_posture * rs.v[6:],
+                       self._posture_w))
+        forces = [("force", rs.mass * (self._com_acc(rs, xi, xi_ref, xid_ref) - GRAVITY), g.w_com),
+                  ("moment", -g.kd_momentum * rs.ang_mom, g.w_momentum)]
+        h = self.handle
+        lo, hi = envelope_limits(g.torque_margin * h.torque_limits, h.velocity_limits, rs.v[6:])
+        sol = self.qp.solve(rs.M, rs.h, stance, motion, forces, lo, hi, rs.com)
+        tau = np.clip(sol.tau, lo, hi) if sol.ok else np.zeros_like(sol.tau)
+        # the QP's torques are the motors' feed-forward; their PD holds the measured joint state, so within
+        # the 20 ms tick it damps whatever the held torque does not account for
+        h.write_command(data, rs.q, rs.v[6:], tau)
+        self.kick_yaw = _yaw(rs.frames["pelvis"].rot)
         self.tick += 1
+
+    # ------------------------------------------------------------------ tasks
+    def _com_acc(self, rs: RobotState, xi: np.ndarray, xi_ref: np.ndarray, xid_ref: np.ndarray) -> np.ndarray:
+        """CoM acceleration: DCM tracking (ZMP command from the DCM error) horizontally, PD on the height."""
+        g, w = self.gains, self.omega
+        c, cd = rs.com, rs.com_vel
+        p_cmd = xi - xid_ref / w + g.k_dcm * (xi - xi_ref)
+        acc_z = g.kp_height * (self.geom.com_height - c[2]) - g.kd_height * cd[2]
+        return np.r_[w * w * (c[:2] - p_cmd), acc_z]
+
+    def _trunk_tasks(self, rs: RobotState, t: float, theta: float) -> list:
+        """Pelvis and torso upright, facing between the feet's footholds (the aim, once they follow it)."""
+        g = self.gains
+        yl = self.plan.stance_foothold(LEFT, t + self.timing.single, theta)[2]
+        yr = self.plan.stance_foothold(RIGHT, t + self.timing.single, theta)[2]
+        yaw = yl + 0.5 * _wrap(yr - yl)
+        if t >= self.plan.steps[-1].lift:
+            yaw = theta
+        des = _rotz(yaw)
+        out = []
+        weights = np.array([g.w_trunk, g.w_trunk, g.w_yaw])
+        for name in FRAMES:
+            f = rs.frames[name]
+            acc = g.kp_trunk * orientation_error(f.rot, des) - g.kd_trunk * f.vel[3:] - f.jdv[3:]
+            acc[2] += (g.kp_yaw - g.kp_trunk) * orientation_error(f.rot, des)[2] - (g.kd_yaw - g.kd_trunk) * f.vel[5]
+            out.append((f.jac[3:], acc, weights))
+        return out
+
+    def _start_swing(self, side: int, f) -> None:
+        self.swing_ref[side] = 0.0
+        self.swing_ref[side, 0] = f.pos
+        self.swing_yaw[side] = (_yaw(f.rot), 0.0, 0.0)
+
+    def _swing_task(self, side: int, f, t: float, step, target: np.ndarray) -> tuple:
+        """A run-up swing: horizontal quintic from the reference to the foothold (re-planned every tick, so a
+        foothold that moves with the aim bends the curve smoothly), a clearance bump, flat sole."""
+        g, dt = self.gains, self.dt
+        ref = self.swing_ref[side]
+        T = step.land - t
+        yaw0 = self.swing_yaw[side].copy()
+        if T > 0.5 * dt:
+            goal = np.array([target[0], target[1], -self.geom.touch_depth])
+            c = quintic(ref[0], ref[1], ref[2], goal, np.zeros(3), np.zeros(3), T)
+            p, v = ref[0].copy(), ref[1].copy()
+            a = poly_eval(c, 0.5 * dt)[2]
+            yaw0 = self.swing_yaw[side].copy()
+            yc = quintic(yaw0[:1], yaw0[1:2], yaw0[2:], yaw0[:1] + _wrap(target[2] - yaw0[0]),
+                         np.zeros(1), np.zeros(1), T)
+            self.swing_ref[side] = poly_eval(c, dt)          # the reference one tick on
+            self.swing_yaw[side] = [float(x[0]) for x in poly_eval(yc, dt)]
+            u = min(max((t - step.lift) / (step.land - step.lift), 0.0), 1.0)
+            # clearance bump h·sin(πu): the sole comes down at h·π/T (~0.5 m/s), a firm touchdown on time
+            hgt = self.geom.step_height
+            dur = step.land - step.lift
+            w = math.pi / dur
+            bump = hgt * math.sin(math.pi * u)
+            dbump = hgt * w * math.cos(math.pi * u)
+            ddbump = -hgt * w * w * math.sin(math.pi * u)
+            p, v, a = p.copy(), v.copy(), a.copy()
+            p[2] += bump
+            v[2] += dbump
+            a[2] += ddbump
+        else:           # late: keep the foothold, come down slowly until the sole touches
+            p = np.array([target[0], target[1], f.pos[2] - g.landing_speed * dt])
+            v = np.array([0.0, 0.0, -g.landing_speed])
+            a = np.zeros(3)
+        a_lin = a + g.kp_swing * (p - f.pos) + g.kd_swing * (v - f.vel[:3])
+        des = _rotz(yaw0[0] if T > 0.5 * dt else self.swing_yaw[side, 0])
+        a_ang = g.kp_swing * 0.5 * orientation_error(f.rot, des) - 0.7 * g.kd_swing * f.vel[3:]
+        return f.jac, np.r_[a_lin, a_ang] - f.jdv, g.w_swing
+
+    def _kick_task(self, f, t: float, ph: dict[str, float], rs: RobotState) -> tuple:
+        """The kicking foot, re-planned every tick from its measured state toward the goal of the current
+        phase, in the direction the pelvis faces now: top of the back-swing, the impact site at
+        ``impact_speed`` along that direction, the end of the follow-through, the set-down point."""
+        g, geo, dt = self.gains, self.geom, self.dt
+        yaw = self.aim()
+        u = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        imp = impact_site(yaw, self.plan.ball, self.ball_radius, geo.toe_height)
+        zero = np.zeros(3)
+        if t < ph["apex"]:
+            goal = imp + geo.backswing[0] * u
+            goal[2] = geo.backswing[1]
+            goal_v, end = 1.0 * u, ph["apex"]
+            pitch = geo.backswing_pitch * math.sin(math.pi * (t - ph["kick"]) / (ph["impact"] - ph["kick"]))
+        elif t < ph["impact"] + self.timing.through:
+            # drive through the ball: aim at the point the foot reaches ``through`` s after the impact at full
+            # speed, so the swing is still accelerating, not braking, when it meets the ball
+            end = ph["impact"] + self.timing.through
+            goal, goal_v = imp + geo.impact_speed * self.timing.through * u, geo.impact_speed * u
+            pitch = geo.backswing_pitch * max(math.sin(math.pi * (t - ph["kick"]) / (ph["impact"] - ph["kick"])), 0.0)
+        elif t < ph["follow"] + self.timing.through:
+            goal = imp + geo.follow[0] * u
+            goal[2] = imp[2] + geo.follow[1]
+            goal_v, end, pitch = zero, ph["follow"] + self.timing.through, 0.0
+        else:
+            goal = imp + geo.setdown * u
+            goal[2] = 0.0
+            goal_v, end, pitch = zero, ph["down"], 0.0
+        T = end - t
+        if T > 0.5 * dt:
+            c = quintic(f.pos.copy(), f.vel[:3].copy(), self.kick_acc, goal, goal_v, zero, T)
+            _, _, a = poly_eval(c, 0.5 * dt)
+        else:           # late set-down: come down slowly until the sole touches
+            a = g.kp_swing * (goal - f.pos) + g.kd_swing * (np.array([0.0, 0.0, -g.landing_speed]) - f.vel[:3])
+            a[2] = g.kd_swing * (-g.landing_speed - f.vel[2])
+        self.kick_acc = a
+        des = _rotz(yaw) @ _roty(pitch)
+        a_ang = g.kp_kick_rot * orientation_error(f.rot, des) - g.kd_kick_rot * f.vel[3:]
+        return f.jac, np.r_[a, a_ang] - f.jdv, g.w_kick
