@@ -92,6 +92,7 @@ class EpisodeState:
     launched: bool = False
     contact_speed: float = math.nan
     launch_speed: float = math.nan
+    launch_yaw: float = math.nan          # the ball's horizontal direction when the first contact ends (rad)
     keeper_fell: bool = False
     max_speed_ratio: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
     envelope_ticks: dict[str, int] = field(default_factory=lambda: {"g1": 0, "go2": 0})
@@ -130,6 +131,7 @@ class EpisodeResult:
     crossing_z: float
     ball_speed: float
     contact_speed: float
+    launch_yaw: float                    # the ball's direction when the first contact ends (rad, about z)
     t_contact: float
     t_cross: float
     t_block: float
@@ -362,6 +364,7 @@ class PenaltyEnv(ParallelEnv):
         v = d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3]
         speed = float(np.linalg.norm(v))
         st.contact_speed = speed
+        st.launch_yaw = math.atan2(float(v[1]), float(v[0]))
         if lc.mode == "scaled" and speed > 1e-9:
             d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3] = v * (lc.beta * lc.nominal_speed / speed)
             if lc.spin == "rolling":
@@ -494,7 +497,8 @@ class PenaltyEnv(ParallelEnv):
         cy, cz = st.crossing if st.crossing is not None else (math.nan, math.nan)
         return EpisodeResult(
             seed=st.seed, beta=self.cfg.launch.beta, outcome=st.outcome, side=st.side, crossing_y=cy,
-            crossing_z=cz, ball_speed=st.launch_speed, contact_speed=st.contact_speed, t_contact=st.t_contact,
+            crossing_z=cz, ball_speed=st.launch_speed, contact_speed=st.contact_speed, launch_yaw=st.launch_yaw,
+            t_contact=st.t_contact,
             t_cross=st.t_cross, t_block=st.t_block, sim_steps=st.sim_steps, decisions=st.decision,
             switches=st.switches, keeper_fell=st.keeper_fell, assist_impulse_g1=st.assist_impulse["g1"],
             assist_impulse_go2=st.assist_impulse["go2"], assist_angular_impulse_g1=st.assist_angular["g1"],

@@ -57,7 +57,7 @@ class KickGeometry:
     """Where things go (m, rad), in the aim frame unless stated."""
 
     setup: tuple[float, float] = (-0.32, 0.0)       # right (kicking) foot's last stance site
-    plant: tuple[float, float] = (-0.06, 0.21)      # left (plant) foot site beside the ball
+    plant: tuple[float, float] = (-0.15, 0.21)      # left (plant) foot site beside the ball
     half_width: float = 0.11                        # lateral offset of run-up footholds from the path
     max_stride: float = 0.56                        # longest displacement of one foot in one step
     max_step_adjust: float = 0.12                   # how far capture stepping may move a foothold (m, per axis)
@@ -68,10 +68,16 @@ class KickGeometry:
     backswing: tuple[float, float] = (-0.40, 0.20)  # top of the back-swing: (along the aim from the impact
     #                                                 site, site height)
     backswing_pitch: float = 0.5                    # toe-down foot pitch at the top of the back-swing
-    impact_speed: float = 6.0                       # planned foot-site speed through the ball (m/s)
+    impact_speed: float = 8.0                       # planned foot-site speed through the ball (m/s)
     follow: tuple[float, float] = (0.30, 0.05)      # end of the follow-through: (past the impact site, height
     #                                                 above it)
     setdown: float = 0.25                           # where the kick foot comes down, past the impact site
+    # The ball leaves at direction_offset + direction_gain × (the direction the body kicks along): the
+    # toe face, the foot's velocity and the ball's spin at contact do not send it exactly along the hips.
+    # The skill aims its body at (aim − offset) / gain. Measured with ``python -m actors.check_shooter
+    # --calibrate`` (a straight-line fit of the ball's direction against the body's over nominal kicks).
+    direction_gain: float = 1.208
+    direction_offset: float = 0.0498
 
 
 def aim_angle(target_y: float, ball_xy: np.ndarray, goal_x: float) -> float:

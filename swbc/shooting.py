@@ -65,15 +65,19 @@ class WbcGains:
     w_swing: float = 30.0            # run-up swing foot
     kp_swing: float = 400.0
     kd_swing: float = 40.0
-    w_kick: float = 100.0            # kicking foot
+    w_kick: float = 100.0            # kicking foot: horizontal position rows
+    w_kick_z: float = 100.0          # its height row
+    w_kick_rot: float = 100.0        # its orientation rows
+    kp_kick: float = 400.0
+    kd_kick: float = 40.0
     kp_kick_rot: float = 300.0
     kd_kick_rot: float = 35.0
     w_trunk: float = 10.0            # pelvis and torso orientation
     kp_trunk: float = 100.0
     kd_trunk: float = 20.0
-    w_yaw: float = 10.0              # their yaw (the kick direction follows the pelvis yaw)
-    kp_yaw: float = 100.0
-    kd_yaw: float = 20.0
+    w_yaw: float = 100.0             # their yaw: the kick goes where the pelvis faces
+    kp_yaw: float = 400.0
+    kd_yaw: float = 40.0
     w_com: float = 1.0
     k_dcm: float = 2.0               # DCM error feedback, in units of ω
     kp_height: float = 50.0
@@ -143,6 +147,12 @@ class ShootingSWBC(ShooterSkill):
         self._posture_w[:12] = self.gains.w_posture_legs
         self._init_state()
 
+    def set_geometry(self, geometry: KickGeometry) -> None:
+        """Use ``geometry`` from the next :meth:`reset` on (calibration runs vary it)."""
+        self.geom = geometry
+        self.omega = lipm_omega(geometry.com_height)
+        self.plan = RunupPlan(self.timing, geometry)
+
     # ------------------------------------------------------------------ state
     def _init_state(self) -> None:
         self.tick = 0
@@ -150,14 +160,15 @@ class ShootingSWBC(ShooterSkill):
         self.contact = np.ones(2, dtype=bool)          # soles in stance (the QP's contact set)
         self.swing_ref = np.zeros((2, 3, 3))           # per foot: (position, velocity, acceleration) of the run-up swing
         self.swing_yaw = np.zeros((2, 3))              # per foot: (yaw, rate, acceleration)
-        self.kick_acc = np.zeros(3)                    # last commanded kicking-foot acceleration
-        self.kick_yaw = 0.0                            # direction of the kick at the last tick (pelvis yaw)
+        self.kicking = False                           # the kick swing has started
+        self.kick_ref = np.zeros((3, 3))               # kicking foot reference: (position, velocity, acceleration)
+        self.kick_yaw_ref = np.zeros(3)                # kicking foot yaw reference: (yaw, rate, acceleration)
 
-    _ARRAYS = ("contact", "swing_ref", "swing_yaw", "kick_acc")
-    _FLOATS = ("target_y", "kick_yaw")
+    _ARRAYS = ("contact", "swing_ref", "swing_yaw", "kick_ref", "kick_yaw_ref")
+    _FLOATS = ("target_y",)
 
     def get_state(self) -> StateBlob:
-        out: StateBlob = {"tick": int(self.tick), "plan": self.plan.to_state()}
+        out: StateBlob = {"tick": int(self.tick), "kicking": bool(self.kicking), "plan": self.plan.to_state()}
         for k in self._FLOATS:
             out[k] = float(getattr(self, k))
         for k in self._ARRAYS:
@@ -166,6 +177,7 @@ class ShootingSWBC(ShooterSkill):
 
     def set_state(self, state: StateBlob) -> None:
         self.tick = int(state["tick"])
+        self.kicking = bool(state["kicking"])
         for k in self._FLOATS:
             setattr(self, k, float(state[k]))
         for k in self._ARRAYS:
@@ -196,14 +208,15 @@ class ShootingSWBC(ShooterSkill):
         for side, n in enumerate(g1.FOOT_SITES):
             self.swing_ref[side, 0] = rs.frames[n].pos
             self.swing_yaw[side, 0] = yaws[side]
-        self.kick_yaw = _yaw(rs.frames["pelvis"].rot)
 
     def info(self) -> dict[str, float]:
-        return {"t": self.tick * self.dt, "aim": self.aim(), "kick_yaw": self.kick_yaw}
+        return {"t": self.tick * self.dt, "aim": self.aim(), "kick_yaw": float(self.kick_yaw_ref[0])}
 
     def aim(self) -> float:
-        """Ball direction (rad) the current command asks for."""
-        return aim_angle(self.target_y, self.plan.ball[:2], self.goal_x)
+        """Direction (rad) the body kicks along for the current command: the ball direction it asks for,
+        corrected by the kick's calibrated direction gain and offset (:class:`KickGeometry`)."""
+        ball_dir = aim_angle(self.target_y, self.plan.ball[:2], self.goal_x)
+        return (ball_dir - self.geom.direction_offset) / self.geom.direction_gain
 
     def contact_time(self) -> float:
         """Planned time (s from reset) of the foot–ball contact."""
@@ -277,8 +290,11 @@ class ShootingSWBC(ShooterSkill):
         tau = np.clip(sol.tau, lo, hi) if sol.ok else np.zeros_like(sol.tau)
         # the QP's torques are the motors' feed-forward; their PD holds the measured joint state, so within
         # the 20 ms tick it damps whatever the held torque does not account for
-        h.write_command(data, rs.q, rs.v[6:], tau)
-        self.kick_yaw = _yaw(rs.frames["pelvis"].rot)
+        # feed-forward: the QP's torques; PD setpoints: the joint state the QP's accelerations predict on
+        # average over the tick, so the PD adds nothing while the body moves as planned and pushes back
+        # on what the held torque does not account for
+        qdd, v, dt = (sol.vdot[6:] if sol.ok else np.zeros_like(tau)), rs.v[6:], self.dt
+        h.write_command(data, rs.q + v * dt / 2 + qdd * dt * dt / 6, v + qdd * dt / 2, tau)
         self.tick += 1
 
     # ------------------------------------------------------------------ tasks
@@ -352,41 +368,62 @@ class ShootingSWBC(ShooterSkill):
         return f.jac, np.r_[a_lin, a_ang] - f.jdv, g.w_swing
 
     def _kick_task(self, f, t: float, ph: dict[str, float], rs: RobotState) -> tuple:
-        """The kicking foot, re-planned every tick from its measured state toward the goal of the current
-        phase, in the direction the pelvis faces now: top of the back-swing, the impact site at
-        ``impact_speed`` along that direction, the end of the follow-through, the set-down point."""
-        g, geo, dt = self.gains, self.geom, self.dt
-        yaw = self.aim()
+        """The kicking foot follows a reference that is re-planned every tick from its own state (a quintic
+        to the goal of the current phase, for the current aim): the top of the back-swing, then a point
+        ``through`` s past the impact site at ``impact_speed`` along the aim (still accelerating, not
+        braking, when it meets the ball), the end of the follow-through, the set-down point. The foot's yaw
+        reference turns to the aim by the impact. The QP tracks both with feed-forward and PD feedback; a
+        late revision bends the reference sharply, and how much of it the foot can follow is up to the
+        motors and the balance of the one-footed body."""
+        g, geo, dt, tm = self.gains, self.geom, self.dt, self.timing
+        if not self.kicking:
+            self.kicking = True
+            self.kick_ref[:] = 0.0
+            self.kick_ref[0] = f.pos
+            self.kick_yaw_ref[:] = (_yaw(f.rot), 0.0, 0.0)
+        yaw = _yaw(rs.frames["pelvis"].rot)          # the kick goes where the hips face
         u = np.array([math.cos(yaw), math.sin(yaw), 0.0])
         imp = impact_site(yaw, self.plan.ball, self.ball_radius, geo.toe_height)
         zero = np.zeros(3)
+        through = ph["impact"] + tm.through
         if t < ph["apex"]:
             goal = imp + geo.backswing[0] * u
             goal[2] = geo.backswing[1]
             goal_v, end = 1.0 * u, ph["apex"]
-            pitch = geo.backswing_pitch * math.sin(math.pi * (t - ph["kick"]) / (ph["impact"] - ph["kick"]))
-        elif t < ph["impact"] + self.timing.through:
-            # drive through the ball: aim at the point the foot reaches ``through`` s after the impact at full
-            # speed, so the swing is still accelerating, not braking, when it meets the ball
-            end = ph["impact"] + self.timing.through
-            goal, goal_v = imp + geo.impact_speed * self.timing.through * u, geo.impact_speed * u
-            pitch = geo.backswing_pitch * max(math.sin(math.pi * (t - ph["kick"]) / (ph["impact"] - ph["kick"])), 0.0)
-        elif t < ph["follow"] + self.timing.through:
+        elif t < through:
+            goal, goal_v, end = imp + geo.impact_speed * tm.through * u, geo.impact_speed * u, through
+        elif t < ph["follow"] + tm.through:
             goal = imp + geo.follow[0] * u
             goal[2] = imp[2] + geo.follow[1]
-            goal_v, end, pitch = zero, ph["follow"] + self.timing.through, 0.0
+            goal_v, end = zero, ph["follow"] + tm.through
         else:
             goal = imp + geo.setdown * u
-            goal[2] = 0.0
-            goal_v, end, pitch = zero, ph["down"], 0.0
+            goal[2] = -geo.touch_depth
+            goal_v, end = zero, ph["down"]
+        pitch = geo.backswing_pitch * max(math.sin(math.pi * (t - ph["kick"]) / (ph["impact"] - ph["kick"])), 0.0) \
+            if t < ph["impact"] else 0.0
+        ref, yref = self.kick_ref, self.kick_yaw_ref
         T = end - t
         if T > 0.5 * dt:
-            c = quintic(f.pos.copy(), f.vel[:3].copy(), self.kick_acc, goal, goal_v, zero, T)
-            _, _, a = poly_eval(c, 0.5 * dt)
+            c = quintic(ref[0], ref[1], ref[2], goal, goal_v, zero, T)
+            p, v, a = ref[0].copy(), ref[1].copy(), poly_eval(c, 0.5 * dt)[2]
+            self.kick_ref[:] = poly_eval(c, dt)
         else:           # late set-down: come down slowly until the sole touches
-            a = g.kp_swing * (goal - f.pos) + g.kd_swing * (np.array([0.0, 0.0, -g.landing_speed]) - f.vel[:3])
-            a[2] = g.kd_swing * (-g.landing_speed - f.vel[2])
-        self.kick_acc = a
-        des = _rotz(yaw) @ _roty(pitch)
-        a_ang = g.kp_kick_rot * orientation_error(f.rot, des) - g.kd_kick_rot * f.vel[3:]
-        return f.jac, np.r_[a, a_ang] - f.jdv, g.w_kick
+            p = np.array([goal[0], goal[1], f.pos[2] - g.landing_speed * dt])
+            v, a = np.array([0.0, 0.0, -g.landing_speed]), zero
+            self.kick_ref[:] = (p, v, zero)
+        T_yaw = ph["impact"] - t
+        yaw0 = yref.copy()
+        if T_yaw > 0.5 * dt:
+            yc = quintic(yaw0[:1], yaw0[1:2], yaw0[2:], yaw0[:1] + _wrap(yaw - yaw0[0]), np.zeros(1), np.zeros(1), T_yaw)
+            yaw_acc = float(poly_eval(yc, 0.5 * dt)[2][0])
+            self.kick_yaw_ref[:] = [float(x[0]) for x in poly_eval(yc, dt)]
+        else:
+            yaw_acc = 0.0
+            self.kick_yaw_ref[:] = (yaw0[0] + _wrap(yaw - yaw0[0]), 0.0, 0.0)
+        a_lin = a + g.kp_kick * (p - f.pos) + g.kd_kick * (v - f.vel[:3])
+        des = _rotz(yaw0[0]) @ _roty(pitch)
+        a_ang = g.kp_kick_rot * orientation_error(f.rot, des) + g.kd_kick_rot * (np.array([0.0, 0.0, yaw0[1]]) - f.vel[3:])
+        a_ang[2] += yaw_acc
+        weights = np.r_[g.w_kick, g.w_kick, g.w_kick_z, g.w_kick_rot, g.w_kick_rot, g.w_kick_rot]
+        return f.jac, np.r_[a_lin, a_ang] - f.jdv, weights
