@@ -122,7 +122,7 @@ class TimingConfig:
     physics_dt: float = _f(0.002, "physics timestep (s); 500 Hz by default")
     control_hz: float = _f(50.0, "S-WBC rate (Hz)")
     decision_hz: float = _f(10.0, "strategic decision rate (Hz)")
-    max_episode_s: float = _f(5.5, "episode time limit (s) before it ends as a miss/timeout")
+    max_episode_s: float = _f(6.0, "episode time limit (s) before it ends as a miss/timeout")
     initiator_delay_s: float = _f(0.1, "ℓ: initiator observation/actuation delay (s)")
     history_len: int = _f(8, "number of past decision-rate observations in each observation history")
 

@@ -139,6 +139,9 @@ class ShootingSWBC(ShooterSkill):
         corners = np.array([[x, y, 0.0] for x in (-sx, sx) for y in (-sy, sy)])
         self.qp = WholeBodyQP(len(handle.dof_adr), corners, mu=self.gains.mu)
         self._rs: RobotState | None = None
+        self._dcm_cache: tuple | None = None      # a pure function of plan state: no need to save it
+        g = self.gains
+        self._kick_weights = np.array([g.w_kick, g.w_kick, g.w_kick_z, g.w_kick_rot, g.w_kick_rot, g.w_kick_rot])
         self._geoms: tuple[np.ndarray, int] | None = None
         nj = len(handle.dof_adr) - 6
         self._posture_jac = np.zeros((nj, nj + 6))
@@ -161,6 +164,7 @@ class ShootingSWBC(ShooterSkill):
         self.swing_ref = np.zeros((2, 3, 3))           # per foot: (position, velocity, acceleration) of the run-up swing
         self.swing_yaw = np.zeros((2, 3))              # per foot: (yaw, rate, acceleration)
         self.kicking = False                           # the kick swing has started
+        self.kick_landed = False                       # ... and the kicking foot is back on the ground
         self.kick_ref = np.zeros((3, 3))               # kicking foot reference: (position, velocity, acceleration)
         self.kick_yaw_ref = np.zeros(3)                # kicking foot yaw reference: (yaw, rate, acceleration)
 
@@ -168,7 +172,8 @@ class ShootingSWBC(ShooterSkill):
     _FLOATS = ("target_y",)
 
     def get_state(self) -> StateBlob:
-        out: StateBlob = {"tick": int(self.tick), "kicking": bool(self.kicking), "plan": self.plan.to_state()}
+        out: StateBlob = {"tick": int(self.tick), "kicking": bool(self.kicking), "kick_landed": bool(self.kick_landed),
+                          "plan": self.plan.to_state(), "qp_warm": self.qp.warm_state()}
         for k in self._FLOATS:
             out[k] = float(getattr(self, k))
         for k in self._ARRAYS:
@@ -178,11 +183,13 @@ class ShootingSWBC(ShooterSkill):
     def set_state(self, state: StateBlob) -> None:
         self.tick = int(state["tick"])
         self.kicking = bool(state["kicking"])
+        self.kick_landed = bool(state["kick_landed"])
         for k in self._FLOATS:
             setattr(self, k, float(state[k]))
         for k in self._ARRAYS:
             setattr(self, k, np.array(state[k], dtype=getattr(self, k).dtype))
         self.plan.from_state(state["plan"])
+        self.qp.set_warm_state(state["qp_warm"])
 
     def _bind(self, model: mujoco.MjModel) -> RobotState:
         """Per-model lookups (not episode state, so :meth:`set_state` needs no reset)."""
@@ -197,6 +204,7 @@ class ShootingSWBC(ShooterSkill):
     # ------------------------------------------------------------------ interface
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
         self._init_state()
+        self.qp.set_warm_state({})
         rs = self._bind(model)
         rs.update(data)
         sc = self.scene
@@ -226,13 +234,9 @@ class ShootingSWBC(ShooterSkill):
     def _sole_contacts(self, data: mujoco.MjData) -> np.ndarray:
         """Number of sole–ground contact points per foot in the current MuJoCo contact set."""
         feet, ground = self._geoms
-        out = np.zeros(2, dtype=int)
-        for i in range(data.ncon):
-            c = data.contact[i]
-            for side in (LEFT, RIGHT):
-                if (c.geom1 == feet[side] and c.geom2 == ground) or (c.geom2 == feet[side] and c.geom1 == ground):
-                    out[side] += 1
-        return out
+        pairs = data.contact.geom[:data.ncon]
+        on_ground = (pairs == ground).any(axis=1)
+        return np.array([int(np.count_nonzero(on_ground & (pairs == f).any(axis=1))) for f in feet])
 
     # ------------------------------------------------------------------ control tick
     def act(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -244,24 +248,26 @@ class ShootingSWBC(ShooterSkill):
         plan, ph = self.plan, self.plan.phase_times()
         g = self.gains
         w = self.omega
-        path = plan.zmp_path(theta)
-        xi_ref, xid_ref = dcm_at(path, dcm_knots(path, w), w, t)
+        path, knots = self._dcm_plan(theta)
+        xi_ref, xid_ref = dcm_at(path, knots, w, t)
         xi = rs.com[:2] + rs.com_vel[:2] / w
         motion: list = []
         stance: dict = {}
         for side, name in enumerate(g1.FOOT_SITES):
             f = rs.frames[name]
             k = plan.step_at(t, side)
-            kicking = side == RIGHT and t >= ph["kick"]
-            if kicking:
-                swinging = t < ph["down"] or touching[side] < 3
-                if swinging:
-                    self.contact[side] = False
-                    motion.append(self._kick_task(f, t, ph, rs))
-                    continue
-                self.contact[side] = True
+            if side == RIGHT and t >= ph["kick"]:
+                if not self.kick_landed:
+                    landed = self.kicking and ((t >= ph["down"] and touching[side] >= 1)
+                                               or t >= ph["down"] + LANDING_GRACE)
+                    if not landed:
+                        self.contact[side] = False
+                        capture = (xi - xi_ref) * math.exp(w * max(ph["down"] - t, 0.0))
+                        motion.append(self._kick_task(f, t, ph, rs, capture))
+                        continue
+                    self.kick_landed = True
             elif k is not None:
-                step = plan.steps[k]
+                step = plan.all_steps()[k]
                 landed = (t >= step.land and touching[side] >= 1) or t >= step.land + LANDING_GRACE
                 if not landed:
                     if self.contact[side] and t >= step.lift:
@@ -297,6 +303,15 @@ class ShootingSWBC(ShooterSkill):
         h.write_command(data, rs.q + v * dt / 2 + qdd * dt * dt / 6, v + qdd * dt / 2, tau)
         self.tick += 1
 
+    def _dcm_plan(self, theta: float) -> tuple:
+        """The ZMP path and its knot DCMs for the aim ``theta`` and the footholds landed so far (rebuilt
+        only when either changes)."""
+        key = (theta, self.plan.latched.tobytes())
+        if self._dcm_cache is None or self._dcm_cache[0] != key:
+            path = self.plan.zmp_path(theta)
+            self._dcm_cache = (key, path, dcm_knots(path, self.omega))
+        return self._dcm_cache[1], self._dcm_cache[2]
+
     # ------------------------------------------------------------------ tasks
     def _com_acc(self, rs: RobotState, xi: np.ndarray, xi_ref: np.ndarray, xid_ref: np.ndarray) -> np.ndarray:
         """CoM acceleration: DCM tracking (ZMP command from the DCM error) horizontally, PD on the height."""
@@ -304,7 +319,10 @@ class ShootingSWBC(ShooterSkill):
         c, cd = rs.com, rs.com_vel
         p_cmd = xi - xid_ref / w + g.k_dcm * (xi - xi_ref)
         acc_z = g.kp_height * (self.geom.com_height - c[2]) - g.kd_height * cd[2]
-        return np.r_[w * w * (c[:2] - p_cmd), acc_z]
+        out = np.empty(3)
+        out[:2] = w * w * (c[:2] - p_cmd)
+        out[2] = acc_z
+        return out
 
     def _trunk_tasks(self, rs: RobotState, t: float, theta: float) -> list:
         """Pelvis and torso upright, facing between the feet's footholds (the aim, once they follow it)."""
@@ -365,9 +383,9 @@ class ShootingSWBC(ShooterSkill):
         a_lin = a + g.kp_swing * (p - f.pos) + g.kd_swing * (v - f.vel[:3])
         des = _rotz(yaw0[0] if T > 0.5 * dt else self.swing_yaw[side, 0])
         a_ang = g.kp_swing * 0.5 * orientation_error(f.rot, des) - 0.7 * g.kd_swing * f.vel[3:]
-        return f.jac, np.r_[a_lin, a_ang] - f.jdv, g.w_swing
+        return f.jac, np.concatenate((a_lin, a_ang)) - f.jdv, g.w_swing
 
-    def _kick_task(self, f, t: float, ph: dict[str, float], rs: RobotState) -> tuple:
+    def _kick_task(self, f, t: float, ph: dict[str, float], rs: RobotState, capture: np.ndarray) -> tuple:
         """The kicking foot follows a reference that is re-planned every tick from its own state (a quintic
         to the goal of the current phase, for the current aim): the top of the back-swing, then a point
         ``through`` s past the impact site at ``impact_speed`` along the aim (still accelerating, not
@@ -396,8 +414,9 @@ class ShootingSWBC(ShooterSkill):
             goal = imp + geo.follow[0] * u
             goal[2] = imp[2] + geo.follow[1]
             goal_v, end = zero, ph["follow"] + tm.through
-        else:
+        else:           # set-down, moved by the DCM error it will have grown to (capture stepping)
             goal = imp + geo.setdown * u
+            goal[:2] += np.clip(capture, -geo.max_step_adjust, geo.max_step_adjust)
             goal[2] = -geo.touch_depth
             goal_v, end = zero, ph["down"]
         pitch = geo.backswing_pitch * max(math.sin(math.pi * (t - ph["kick"]) / (ph["impact"] - ph["kick"])), 0.0) \
@@ -425,5 +444,4 @@ class ShootingSWBC(ShooterSkill):
         des = _rotz(yaw0[0]) @ _roty(pitch)
         a_ang = g.kp_kick_rot * orientation_error(f.rot, des) + g.kd_kick_rot * (np.array([0.0, 0.0, yaw0[1]]) - f.vel[3:])
         a_ang[2] += yaw_acc
-        weights = np.r_[g.w_kick, g.w_kick, g.w_kick_z, g.w_kick_rot, g.w_kick_rot, g.w_kick_rot]
-        return f.jac, np.r_[a_lin, a_ang] - f.jdv, weights
+        return f.jac, np.concatenate((a_lin, a_ang)) - f.jdv, self._kick_weights

@@ -70,6 +70,8 @@ class WholeBodyQP:
         self.f_max = f_max
         self.reg = reg
         self._warm: dict[tuple[str, ...], np.ndarray] = {}
+        self._fric: dict[int, np.ndarray] = {}
+        self._force_map = np.tile(np.eye(3), (1, self.nc))
 
     # -------------------------------------------------------------- contact geometry
     def contact_map(self, jac6: np.ndarray, rot: np.ndarray, site: np.ndarray, com: np.ndarray
@@ -77,17 +79,11 @@ class WholeBodyQP:
         """For one stance foot: (J_cᵀ: nv × 3n_c generalized force of the corner forces, the 3 × 3n_c
         total-force map, the 3 × 3n_c moment-about-the-CoM map)."""
         r_world = self.corners @ rot.T                     # corner offsets from the site, world frame
-        n3 = 3 * self.nc
-        grasp = np.zeros((6, n3))                          # wrench at the site from the corner forces
-        force = np.zeros((3, n3))
-        moment = np.zeros((3, n3))
-        arm = site - com
-        for i, r in enumerate(r_world):
-            sl = slice(3 * i, 3 * i + 3)
-            grasp[:3, sl] = np.eye(3)
-            grasp[3:, sl] = skew(r)
-            force[:, sl] = np.eye(3)
-            moment[:, sl] = skew(arm + r)
+        force = self._force_map                            # [I I I I]
+        grasp = np.empty((6, 3 * self.nc))                 # wrench at the site from the corner forces
+        grasp[:3] = force
+        grasp[3:] = _skew_row(r_world)
+        moment = _skew_row(r_world + (site - com))
         return jac6.T @ grasp, force, moment
 
     # -------------------------------------------------------------- solve
@@ -105,66 +101,91 @@ class WholeBodyQP:
         feet = tuple(stance)
         nf = 3 * self.nc * len(feet)
         n = nv + nf
-        jct = np.zeros((nv, nf))
-        fmap = np.zeros((3, nf))
-        mmap = np.zeros((3, nf))
+        jct = np.empty((nv, nf))
+        fmap = np.empty((3, nf))
+        mmap = np.empty((3, nf))
         for k, name in enumerate(feet):
             jac6, rot, pos = stance[name]
             sl = slice(3 * self.nc * k, 3 * self.nc * (k + 1))
             jct[:, sl], fmap[:, sl], mmap[:, sl] = self.contact_map(jac6, rot, pos, com)
+        # cost: stack every motion row, weigh, one product each
+        A_m = np.vstack([J for J, _, _ in motion])
+        b_m = np.concatenate([t for _, t, _ in motion])
+        w_m = np.concatenate([np.full(len(J), w) if np.ndim(w) == 0 else w for J, _, w in motion])
         H = np.zeros((n, n))
         g = np.zeros(n)
-        for J, target, w in motion:
-            wJ = (np.asarray(w)[:, None] * J) if np.ndim(w) else w * J
-            H[:nv, :nv] += J.T @ wJ
-            g[:nv] -= wJ.T @ target
+        wA = w_m[:, None] * A_m
+        H[:nv, :nv] = A_m.T @ wA
+        g[:nv] = -wA.T @ b_m
         for kind, target, w in force_tasks:
             A = fmap if kind == "force" else mmap
-            wA = (np.asarray(w)[:, None] * A) if np.ndim(w) else w * A
+            wA = np.asarray(w, dtype=float).reshape(-1, 1) * A
             H[nv:, nv:] += A.T @ wA
             g[nv:] -= wA.T @ target
-        H[np.diag_indices(n)] += self.reg
+        H.flat[::n + 1] += self.reg
         # constraints: [floating base (6, equality); joint torques (nj); friction (4 per corner)]
-        n_fric = 4 * self.nc * len(feet)
-        A = np.zeros((6 + nj + n_fric, n))
-        lo = np.zeros(6 + nj + n_fric)
-        hi = np.zeros(6 + nj + n_fric)
-        A[:6, :nv] = M[:6]
-        A[:6, nv:] = -jct[:6]
+        fric = self._friction(len(feet))
+        m_rows = 6 + nj + len(fric)
+        A = np.zeros((m_rows, n))
+        lo = np.empty(m_rows)
+        hi = np.empty(m_rows)
+        A[:6 + nj, :nv] = M
+        A[:6 + nj, nv:] = -jct
         lo[:6] = hi[:6] = -h[:6]
-        A[6:6 + nj, :nv] = M[6:]
-        A[6:6 + nj, nv:] = -jct[6:]
         lo[6:6 + nj] = tau_lo - h[6:]
         hi[6:6 + nj] = tau_hi - h[6:]
-        r = 6 + nj
-        mu = self.mu
-        for c in range(self.nc * len(feet)):
-            ix, iy, iz = nv + 3 * c, nv + 3 * c + 1, nv + 3 * c + 2
-            for axis in (ix, iy):
-                A[r, axis], A[r, iz] = 1.0, -mu       # f_t − μ f_z ≤ 0
-                A[r + 1, axis], A[r + 1, iz] = -1.0, -mu
-                lo[r] = lo[r + 1] = -_BIG
-                r += 2
+        A[6 + nj:, nv:] = fric
+        lo[6 + nj:] = -_BIG
+        hi[6 + nj:] = 0.0
         # simple bounds: accelerations free, corner f_z in [f_min, f_max]
         blo = np.full(n, -_BIG)
         bhi = np.full(n, _BIG)
         blo[nv + 2::3] = self.f_min
         bhi[nv + 2::3] = self.f_max
-        sense = np.zeros(n + len(lo), dtype=np.int32)
+        sense = np.zeros(n + m_rows, dtype=np.int32)
         sense[n:n + 6] = 5
         warm = self._warm.get(feet)
-        if warm is not None and len(warm) == len(sense):
+        if warm is not None:
             sense[warm] |= 1
-        x, _, flag, info = daqp.solve(H, g, A, np.r_[bhi, hi], np.r_[blo, lo], sense)
+        x, _, flag, info = daqp.solve(H, g, A, np.concatenate((bhi, hi)), np.concatenate((blo, lo)), sense)
         ok = flag > 0
         if ok:
-            lam = np.asarray(info["lam"]) if "lam" in info else None
-            if lam is not None:
-                self._warm[feet] = np.flatnonzero(np.abs(lam) > 1e-9)
+            self._warm[feet] = np.flatnonzero(np.abs(np.asarray(info["lam"])) > 1e-9)
         x = np.asarray(x)
         vdot = x[:nv].copy()
         f = x[nv:]
         tau = M[6:] @ vdot + h[6:] - jct[6:] @ f
         forces = {name: f[3 * self.nc * k:3 * self.nc * (k + 1)].reshape(self.nc, 3).copy()
                   for k, name in enumerate(feet)}
-        return Solution(vdot, forces, tau, ok, int(info.get("iterations", 0)) if isinstance(info, dict) else 0)
+        return Solution(vdot, forces, tau, ok, int(info.get("iterations", 0)))
+
+    def warm_state(self) -> dict[str, np.ndarray]:
+        """The solver's warm-start active sets (part of a skill's state: a restored skill must solve the
+        same QP from the same start to continue bit-identically)."""
+        return {"|".join(k): v.copy() for k, v in self._warm.items()}
+
+    def set_warm_state(self, state: dict[str, np.ndarray]) -> None:
+        self._warm = {tuple(k.split("|")): np.array(v, dtype=int) for k, v in state.items()}
+
+    def _friction(self, n_feet: int) -> np.ndarray:
+        """Friction-pyramid rows (f_t − μ f_z ≤ 0, both signs, both tangents) for ``n_feet`` feet (cached)."""
+        if n_feet not in self._fric:
+            per = np.array([[1.0, 0.0, -self.mu], [-1.0, 0.0, -self.mu],
+                            [0.0, 1.0, -self.mu], [0.0, -1.0, -self.mu]])
+            k = self.nc * n_feet
+            out = np.zeros((4 * k, 3 * k))
+            for c in range(k):
+                out[4 * c:4 * c + 4, 3 * c:3 * c + 3] = per
+            self._fric[n_feet] = out
+        return self._fric[n_feet]
+
+
+def _skew_row(r: np.ndarray) -> np.ndarray:
+    """[skew(r_0) skew(r_1) …] (3 × 3n) for points r (n × 3): maps stacked forces to Σ r_i × f_i."""
+    n = len(r)
+    out = np.zeros((3, 3 * n))
+    x, y, z = r[:, 0], r[:, 1], r[:, 2]
+    out[0, 1::3], out[0, 2::3] = -z, y
+    out[1, 0::3], out[1, 2::3] = z, -x
+    out[2, 0::3], out[2, 1::3] = -y, x
+    return out
