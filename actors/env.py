@@ -139,9 +139,9 @@ class EpisodeResult:
     decisions: int
     switches: int
     keeper_fell: bool
-    assist_impulse_g1: float             # ∫ |assist force| dt over the episode (N·s)
+    assist_impulse_g1: float             # ∫ |external force on the robot's bodies| dt over the episode (N·s)
     assist_impulse_go2: float
-    assist_angular_impulse_g1: float     # ∫ |assist torque| dt over the episode (N·m·s)
+    assist_angular_impulse_g1: float     # ∫ |external torque on the robot's bodies| dt (N·m·s)
     assist_angular_impulse_go2: float
     max_speed_ratio_g1: float            # max |joint speed| / speed limit, sampled every control tick
     max_speed_ratio_go2: float
@@ -189,6 +189,7 @@ class PenaltyEnv(ParallelEnv):
         self._touch_go2 = int(m.sensor_adr[m.sensor("ball_touch_go2").id])
         self._motors = {h.name: (h.actuator_ids, h.dof_adr[6:], h.torque_limits, h.velocity_limits)
                         for h in (self.scene.g1, self.scene.go2)}
+        self._robot_bodies = {h.name: h.body_ids for h in (self.scene.g1, self.scene.go2)}
         self._weight = {"g1": self.scene.g1.total_mass * 9.81, "go2": self.scene.go2.total_mass * 9.81}
         self.rng = np.random.default_rng(0)
         self.state = EpisodeState()
@@ -274,11 +275,12 @@ class PenaltyEnv(ParallelEnv):
         self.shooter.act(m, d)
         self.keeper.act(m, d)
         dt_ctrl = self._substeps * m.opt.timestep
-        for name, ctrl in (("g1", self.shooter), ("go2", self.keeper)):
-            w = ctrl.assist_wrench()
+        for name, bodies in self._robot_bodies.items():
+            # any external wrench on a robot (no shipped skill applies one): summed as assist impulse
+            w = d.xfrc_applied[bodies]
             if w.any():
-                st.assist_impulse[name] += float(np.linalg.norm(w[:3])) * dt_ctrl
-                st.assist_angular[name] += float(np.linalg.norm(w[3:])) * dt_ctrl
+                st.assist_impulse[name] += float(np.linalg.norm(w[:, :3], axis=1).sum()) * dt_ctrl
+                st.assist_angular[name] += float(np.linalg.norm(w[:, 3:], axis=1).sum()) * dt_ctrl
         ball = self.scene.ball_qpos
         if self._fine_window():
             for _ in range(self._substeps):

@@ -53,11 +53,9 @@ class SkillsConfig:
         "reference", "Go2 skill: hold (PD stand), reference (model-based SavingSWBC) or policy (PolicySWBC)")
     shooter_policy: str = _f("", "manifest path of a frozen shooter network (skills.shooter: policy)")
     keeper_policy: str = _f("", "manifest path of a frozen keeper network (skills.keeper: policy)")
-    max_assist_fraction: float = _f(0.3, "bound on any balance-assist wrench, as a fraction of body weight")
     start_jitter: float = _f(0.02, "std of the start-pose jitter (m and rad) applied at reset")
 
     def __post_init__(self) -> None:
-        check(0.0 <= self.max_assist_fraction <= 0.3, "max_assist_fraction", "must be in [0, 0.3]")
         check(0.0 <= self.start_jitter <= 0.2, "start_jitter", "must be in [0, 0.2]")
         if self.shooter == "policy":
             check(bool(self.shooter_policy), "shooter_policy", "required when shooter is 'policy'")

@@ -8,8 +8,7 @@ Calling loop (this is what :class:`actors.env.PenaltyEnv` does)::
         ctrl.set_command(command)              # revisable at every decision; validated here
         for _ in range(controls_per_decision): # S-WBC ticks, 50 Hz
             ctrl.act(model, data)              # writes its motors' commands (handle.write_command: position and
-                                               # velocity setpoints, feed-forward torque) and, only if it
-                                               # uses a balance assist, data.xfrc_applied[root]
+                                               # velocity setpoints, feed-forward torque)
             for _ in range(substeps):          # physics, 500 Hz
                 mujoco.mj_step(model, data)
     blob = ctrl.get_state()                    # plain data: numpy arrays, floats, ints, strings
@@ -125,7 +124,7 @@ class SkillController(ABC):
 
     @abstractmethod
     def act(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """One control tick: write this robot's actuator targets (and any bounded assist wrench)."""
+        """One control tick: write this robot's motor commands."""
 
     @abstractmethod
     def get_state(self) -> StateBlob:
@@ -136,10 +135,6 @@ class SkillController(ABC):
         """Restore internal state saved by :meth:`get_state`."""
 
     # Optional telemetry, read by the env after each control tick.
-    def assist_wrench(self) -> np.ndarray:
-        """The balance-assist wrench (fx, fy, fz, tx, ty, tz) applied at the last tick; zeros if none."""
-        return np.zeros(6)
-
     def info(self) -> dict[str, float]:
         """Small scalar telemetry (phase, etc.) for logging."""
         return {}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from configs.schema import EnvConfig
 from swbc.core import SkillController
-from swbc.hold import hold_keeper, hold_shooter
+from swbc.hold import hold_keeper
 from swbc.scene import SceneInfo
 
 
@@ -12,7 +12,9 @@ def make_skills(cfg: EnvConfig, scene: SceneInfo) -> tuple[SkillController, Skil
     """Build (shooter, keeper) controllers as configured."""
     sk = cfg.skills
     if sk.shooter == "hold":
-        shooter: SkillController = hold_shooter(scene.g1)
+        from swbc.standing import StandingSWBC
+
+        shooter: SkillController = StandingSWBC(scene.g1, cfg.timing.control_hz)
     elif sk.shooter == "reference":
         from swbc.shooting import ShootingSWBC
 

@@ -37,9 +37,5 @@ class HoldSWBC(SkillController):
         self._command = state["command"]
 
 
-def hold_shooter(handle: RobotHandle) -> HoldSWBC:
-    return HoldSWBC(handle, ShooterCommand)
-
-
 def hold_keeper(handle: RobotHandle) -> HoldSWBC:
     return HoldSWBC(handle, KeeperCommand)

@@ -45,11 +45,8 @@ from swbc.robots.common import envelope_limits
 from swbc.scene import SceneInfo
 from swbc.wbc.gait import dcm_at, dcm_knots, lipm_omega, poly_eval, quintic
 from swbc.wbc.qp import GRAVITY, WholeBodyQP
-from swbc.wbc.robot import RobotState
+from swbc.wbc.robot import RobotState, orientation_error
 
-#: QP contact points: the sole patch's corners (site frame), shrunk to keep the CoP off the edges.
-SOLE_HALF = (0.09, 0.03)
-COP_MARGIN = 0.85
 #: A swing foot joins the stance set at its planned touchdown once its sole touches the ground, or this
 #: long after it (s) in any case.
 LANDING_GRACE = 0.06
@@ -111,12 +108,6 @@ def _roty(a: float) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def orientation_error(rot: np.ndarray, des: np.ndarray) -> np.ndarray:
-    """Rotation vector (world frame, small-angle form) from ``rot`` to ``des``."""
-    e = des @ rot.T
-    return 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
-
-
 class ShootingSWBC(ShooterSkill):
     """Run-up and aimed right-foot kick on a whole-body QP; see the module docstring."""
 
@@ -135,9 +126,7 @@ class ShootingSWBC(ShooterSkill):
         self.omega = lipm_omega(self.geom.com_height)
         self.plan = RunupPlan(self.timing, self.geom)
         self.stand = np.asarray(g1.STAND_QPOS, dtype=float)
-        sx, sy = SOLE_HALF[0] * COP_MARGIN, SOLE_HALF[1] * COP_MARGIN
-        corners = np.array([[x, y, 0.0] for x in (-sx, sx) for y in (-sy, sy)])
-        self.qp = WholeBodyQP(len(handle.dof_adr), corners, mu=self.gains.mu)
+        self.qp = WholeBodyQP(len(handle.dof_adr), g1.sole_corners(), mu=self.gains.mu)
         self._rs: RobotState | None = None
         self._dcm_cache: tuple | None = None      # a pure function of plan state: no need to save it
         g = self.gains

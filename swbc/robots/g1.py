@@ -178,6 +178,14 @@ FOOT_UPPER_POS: Vec3 = (0.055, 0.0, -0.005)
 FOOT_FRICTION = 1.0
 
 FOOT_BODIES: tuple[str, str] = ("left_ankle_roll_link", "right_ankle_roll_link")
+
+
+def sole_corners(margin: float = 0.85) -> np.ndarray:
+    """The corners of the sole patch in the sole-site frame (x ±0.09, y ±0.03 about the site at the patch's
+    centre), shrunk by ``margin``: the contact points a whole-body controller may load, kept off the
+    edges so that the centre of pressure never reaches them."""
+    sx, sy = FOOT_BOX_HALF[0] * margin, FOOT_BOX_HALF[1] * margin
+    return np.array([[x, y, 0.0] for x in (-sx, sx) for y in (-sy, sy)])
 FOOT_GEOMS: tuple[str, str] = ("left_foot_box", "right_foot_box")
 #: Sole-centre sites on the ankle_roll links.
 FOOT_SITES: tuple[str, str] = ("left_foot", "right_foot")

@@ -19,6 +19,12 @@ import numpy as np
 from swbc.core import RobotHandle
 
 
+def orientation_error(rot: np.ndarray, des: np.ndarray) -> np.ndarray:
+    """Rotation vector (world frame, small-angle form) from ``rot`` to ``des``."""
+    e = des @ rot.T
+    return 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
+
+
 @dataclass
 class Frame:
     """One tracked frame: world position, rotation, 6×nv Jacobian (linear rows first) and J̇·v (6)."""

@@ -123,3 +123,34 @@ def test_bad_actions_rejected(env):
         env.step({"initiator": 5, "responder": 0})
     with pytest.raises(ValueError):
         env.step({"initiator": 0, "responder": -1})
+
+
+class _PushingShooter:
+    """Wraps a shooter and pushes the G1's pelvis with a constant external wrench at every tick."""
+
+    def __init__(self, inner, wrench):
+        self.inner, self.wrench = inner, np.asarray(wrench, dtype=float)
+        self.handle = inner.handle
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def act(self, model, data):
+        self.inner.act(model, data)
+        data.xfrc_applied[self.handle.root_body] = self.wrench
+
+
+def test_any_external_wrench_on_a_robot_is_summed_as_assist_impulse(hold_cfg):
+    """The env measures external wrenches on the robots' bodies itself (it does not ask the skill), so a
+    skill that pushes its own body cannot hide it."""
+    env = PenaltyEnv(hold_cfg)
+    env.shooter = _PushingShooter(env.shooter, [3.0, 4.0, 0.0, 0.0, 0.0, 2.0])
+    env.reset(seed=0)
+    for _ in range(2):
+        env.step_commands(None, None)
+    ticks = 2 * hold_cfg.timing.controls_per_decision
+    dt = 1.0 / hold_cfg.timing.control_hz
+    res = env.result()
+    assert res.assist_impulse_g1 == pytest.approx(5.0 * ticks * dt)
+    assert res.assist_angular_impulse_g1 == pytest.approx(2.0 * ticks * dt)
+    assert res.assist_impulse_go2 == 0.0

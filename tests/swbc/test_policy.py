@@ -67,7 +67,7 @@ def _handle(env: PenaltyEnv, robot: str):
 
 
 # ----------------------------------------------------------------------------------------------- (1) zero net
-@pytest.mark.parametrize("robot", ["go2", "g1"])
+@pytest.mark.parametrize("robot", ["go2"])     # the G1's soft PD cannot stand unbalanced (its hold is a QP stand)
 def test_zero_network_holds_default_pose_like_hold(tmp_path, robot):
     manifest = _write(tmp_path, robot, zero=True)
     # No start jitter: the hold skill's targets are then exactly the stand pose, as are the zero network's.
