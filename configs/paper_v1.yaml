@@ -6,7 +6,7 @@ env:
     mode: scaled
     beta: 0.8
   timing:
-    max_episode_s: 4.0
+    max_episode_s: 6.0
     history_len: 8
   estimator: runs/estimator
 learner:

@@ -2,7 +2,7 @@
 seed: 0
 env:
   timing:
-    max_episode_s: 4.0
+    max_episode_s: 6.0
     history_len: 4
 learner:
   hidden: [32, 32]
