@@ -15,14 +15,16 @@
   env snapshot at that tick; these runs decide at the control rate); success = the ball lands in the new
   region. Leads on the 20 ms grid up to :data:`FINE_MAX` s and :data:`COARSE_LEADS` above;
 * ``commitment_lead_s``: the persistent-loss commitment lead of the curve (:func:`commitment_lead`);
-* ``max_speed_ratio`` (max |q̇| / speed limit of the G1's joints over all episodes), ``envelope_share``
+* ``max_speed_ratio`` (max |q̇| / speed limit of the G1's joints over all fixed-command episodes, those
+  with ``launch: contact`` included, where the episode runs until the slower ball crosses), ``envelope_share``
   (share of control ticks with some G1 motor at its torque–speed envelope), ``assist_impulse`` and
   ``assist_angular_impulse`` (mean ∫|external force| dt, ∫|external torque| dt on the G1 per episode),
   ``wall_per_episode_s`` and ``realtime_factor`` (simulated over wall time, one core).
 
 ``body_sweep(episodes, seed, cfg, scales)`` measures ``commitment_lead_s`` (and the curve) for each
-``RobotParams`` variant (torque and mass scales): the falsifiable prediction is that stronger or lighter
-legs commit later (a smaller lead).
+``RobotParams`` variant (torque, mass and sole-friction scales): the issue's falsifiable prediction is
+that stronger or lighter legs commit later (a smaller lead); the friction variants test the mechanism
+the skill's design predicts (a revision after the plant foot is down turns the body on that foot).
 
 ``python -m actors.check_shooter --episodes 20 --seed 0`` prints the JSON; ``python -m actors.check`` runs
 both skills.
@@ -47,9 +49,10 @@ from swbc.core import KeeperCommand, ShooterCommand
 FINE_MAX = 0.6
 COARSE_LEADS = (1.0, 0.9, 0.8, 0.7)
 BETAS = (0.8, 0.9, 1.0)
-#: Body variants of the sweep: (label, torque_scale, mass_scale).
-BODY_SCALES = (("torque 0.75", 0.75, 1.0), ("nominal", 1.0, 1.0), ("torque 1.5", 1.5, 1.0),
-               ("mass 0.8", 1.0, 0.8), ("mass 1.2", 1.0, 1.2))
+#: Body variants of the sweep: (label, torque_scale, mass_scale, foot_friction_scale).
+BODY_SCALES = (("torque 0.75", 0.75, 1.0, 1.0), ("nominal", 1.0, 1.0, 1.0), ("torque 1.5", 1.5, 1.0, 1.0),
+               ("mass 0.8", 1.0, 0.8, 1.0), ("mass 1.2", 1.0, 1.2, 1.0),
+               ("friction 0.5", 1.0, 1.0, 0.5), ("friction 1.5", 1.0, 1.0, 1.5))
 
 
 def revision_leads(control_hz: float) -> tuple[float, ...]:
@@ -180,13 +183,15 @@ def shooter_metrics(episodes: int, seed: int, cfg: EnvConfig) -> dict:
     contact_speeds = []
     for i in range(episodes):
         res, _, _ = _run(cenv, seed + i, centers[i % k])
+        speed_ratio = max(speed_ratio, res.max_speed_ratio_g1)
         if math.isfinite(res.contact_speed):
             contact_speeds.append(res.contact_speed)
     launch = {}
     for beta in BETAS:
         benv = PenaltyEnv(_cfg(cfg, beta))
-        ls = [r.ball_speed for r in (_run(benv, seed + i, centers[i % k])[0] for i in range(min(episodes, 10)))
-              if math.isfinite(r.ball_speed)]
+        runs = [_run(benv, seed + i, centers[i % k])[0] for i in range(min(episodes, 10))]
+        speed_ratio = max([speed_ratio] + [r.max_speed_ratio_g1 for r in runs])
+        ls = [r.ball_speed for r in runs if math.isfinite(r.ball_speed)]
         launch[str(beta)] = float(np.mean(ls)) if ls else math.nan
 
     valid = {ell: v for ell, v in curve.items() if not math.isnan(v)}
@@ -212,17 +217,19 @@ def shooter_metrics(episodes: int, seed: int, cfg: EnvConfig) -> dict:
 
 
 def body_sweep(episodes: int, seed: int, cfg: EnvConfig,
-               scales: tuple[tuple[str, float, float], ...] = BODY_SCALES) -> list[dict]:
-    """The commitment lead (and revision curve) for each body variant (label, torque_scale, mass_scale)."""
+               scales: tuple[tuple[str, float, float, float], ...] = BODY_SCALES) -> list[dict]:
+    """The commitment lead (and revision curve) for each body variant (label, torque_scale, mass_scale,
+    foot_friction_scale)."""
     leads = revision_leads(cfg.timing.control_hz)
     out = []
-    for label, torque, mass in scales:
-        robots = dataclasses.replace(cfg.robots, torque_scale=torque, mass_scale=mass)
+    for label, torque, mass, friction in scales:
+        robots = dataclasses.replace(cfg.robots, torque_scale=torque, mass_scale=mass,
+                                     foot_friction_scale=friction)
         env = PenaltyEnv(_cfg(dataclasses.replace(cfg, robots=robots)))
         t0 = time.perf_counter()
         curve, counts, nominal = revision_curve(env, episodes, seed, list(cfg.pitch.region_centers), leads)
         valid = {ell: v for ell, v in curve.items() if not math.isnan(v)}
-        out.append({"label": label, "torque_scale": torque, "mass_scale": mass,
+        out.append({"label": label, "torque_scale": torque, "mass_scale": mass, "foot_friction_scale": friction,
                     "commitment_lead_s": commitment_lead(valid),
                     "revision_success": {f"{ell:g}": curve[ell] for ell in leads},
                     "nominal_hit_rate": float(np.mean([r.side == i % len(cfg.pitch.region_centers)
