@@ -71,6 +71,9 @@ class WholeBodyQP:
         self.reg = reg
         self._warm: dict[tuple[str, ...], np.ndarray] = {}
         self._fric: dict[int, np.ndarray] = {}
+        #: when a list, every problem solved is appended to it as (H, g, A, lo, hi, bound_lo, bound_hi, n_eq)
+        #: (benchmarks/qp_solvers.py times other solvers on the same problems)
+        self.record: list | None = None
         self._force_map = np.tile(np.eye(3), (1, self.nc))
 
     # -------------------------------------------------------------- contact geometry
@@ -147,6 +150,8 @@ class WholeBodyQP:
         warm = self._warm.get(feet)
         if warm is not None:
             sense[warm] |= 1
+        if self.record is not None:
+            self.record.append((H.copy(), g.copy(), A.copy(), lo.copy(), hi.copy(), blo.copy(), bhi.copy(), 6))
         x, _, flag, info = daqp.solve(H, g, A, np.concatenate((bhi, hi)), np.concatenate((blo, lo)), sense)
         ok = flag > 0
         if ok:
