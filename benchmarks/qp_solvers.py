@@ -61,11 +61,11 @@ def _proxsuite(problems: list) -> tuple[list[float], list[np.ndarray]]:
     for H, g, A, lo, hi, blo, bhi, neq in problems:
         n = len(g)
         C = np.vstack([A[neq:], np.eye(n)])
-        l = np.concatenate([lo[neq:], blo])
+        low = np.concatenate([lo[neq:], blo])
         u = np.concatenate([hi[neq:], bhi])
         t0 = time.perf_counter()
         qp = proxsuite.proxqp.dense.QP(n, neq, len(C))
-        qp.init(H, g, A[:neq], hi[:neq], C, l, u)
+        qp.init(H, g, A[:neq], hi[:neq], C, low, u)
         qp.solve()
         times.append(time.perf_counter() - t0)
         xs.append(np.asarray(qp.results.x))
@@ -80,11 +80,11 @@ def _osqp(problems: list) -> tuple[list[float], list[np.ndarray]]:
     for H, g, A, lo, hi, blo, bhi, neq in problems:
         n = len(g)
         C = sparse.csc_matrix(np.vstack([A, np.eye(n)]))
-        l = np.concatenate([lo, blo])
+        low = np.concatenate([lo, blo])
         u = np.concatenate([hi, bhi])
         t0 = time.perf_counter()
         m = osqp.OSQP()
-        m.setup(sparse.csc_matrix(np.triu(H)), g, C, l, u, verbose=False, eps_abs=1e-6, eps_rel=1e-6,
+        m.setup(sparse.csc_matrix(np.triu(H)), g, C, low, u, verbose=False, eps_abs=1e-6, eps_rel=1e-6,
                 polish=True)
         r = m.solve()
         times.append(time.perf_counter() - t0)
