@@ -77,7 +77,7 @@ def _osqp(problems: list) -> tuple[list[float], list[np.ndarray]]:
     from scipy import sparse
 
     times, xs = [], []
-    for H, g, A, lo, hi, blo, bhi, neq in problems:
+    for H, g, A, lo, hi, blo, bhi, _neq in problems:
         n = len(g)
         C = sparse.csc_matrix(np.vstack([A, np.eye(n)]))
         low = np.concatenate([lo, blo])

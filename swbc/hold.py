@@ -7,7 +7,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from swbc.core import KeeperCommand, RobotHandle, ShooterCommand, SkillController, StateBlob, expect_command
+from swbc.core import KeeperCommand, RobotHandle, SkillController, StateBlob, expect_command
 
 
 class HoldSWBC(SkillController):
