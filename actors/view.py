@@ -96,6 +96,74 @@ def kick_and_save(env, seed: int, width: int = 360, height: int = 300, n: int = 
     return np.concatenate([np.concatenate(row1, axis=1), np.concatenate(row2, axis=1)], axis=0)
 
 
+def revision_rows(env, seed: int, leads: tuple[float, ...] = (0.4, 0.08), width: int = 300, height: int = 250,
+                  n: int = 6) -> tuple[np.ndarray, list[str]]:
+    """One row of keyframes per lead: the shooter aims at the first region, then switches to the last one
+    ``lead`` s before its contact (branching from the nominal run's snapshot, as ``actors.check`` does).
+    The camera looks over the shooter's shoulder at the goal, so the ball's path shows where the revision
+    got it. Returns the stacked rows and a caption per row (lead and where the ball crossed)."""
+    import mujoco
+
+    from actors.check_shooter import _run
+    from swbc.core import ShooterCommand
+
+    centers = env.cfg.pitch.region_centers
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = [3.0, 0.0, 0.2]
+    cam.distance, cam.azimuth, cam.elevation = 6.5, 0.0, -24.0
+    renderer = mujoco.Renderer(env.model, height, width)
+    rows, captions = [], []
+    try:
+        for lead in leads:
+            res, snaps, _ = _run(env, seed, centers[0], snapshot_after=0.0)
+            tick = int(round((res.t_contact - lead) * env.cfg.timing.control_hz))
+            env.restore(snaps[tick])
+            frames: list[tuple[float, np.ndarray]] = []
+            original = env._control_tick
+
+            def record(original=original, frames=frames) -> None:
+                original()
+                renderer.update_scene(env.data, camera=cam)
+                frames.append((float(env.data.time), renderer.render().copy()))
+
+            env._control_tick = record
+            try:
+                while env.agents:
+                    env.step_commands(ShooterCommand(centers[-1]))
+            finally:
+                env._control_tick = original
+            out = env.result()
+            times = np.array([f[0] for f in frames])
+            ts = np.linspace(res.t_contact - lead, min(times[-1], res.t_contact + 0.8), n)
+            rows.append(np.concatenate([frames[int(np.argmin(abs(times - t)))][1] for t in ts], axis=1))
+            captions.append(f"switch {lead:.2f} s before contact: crossed at y = {out.crossing_y:+.2f} m "
+                            f"({'new' if out.side == len(centers) - 1 else 'old' if out.side == 0 else 'neither'} region)")
+    finally:
+        renderer.close()
+    return np.concatenate(rows, axis=0), captions
+
+
+def captioned(blocks: list[np.ndarray], captions: list[str], rows_per_block: list[int] | None = None,
+              bar: int = 22) -> np.ndarray:
+    """Stack image blocks (each split into ``rows_per_block`` equal rows) with a caption bar above the first
+    row of each caption: captions run over the rows of all blocks in order."""
+    from PIL import Image, ImageDraw
+
+    rows = []
+    for block, k in zip(blocks, rows_per_block or [1] * len(blocks), strict=False):
+        h = block.shape[0] // max(k, 1)
+        rows += [block[i * h:(i + 1) * h] for i in range(max(k, 1))]
+    width = max(r.shape[1] for r in rows)
+    out = []
+    for i, row in enumerate(rows):
+        if i < len(captions) and captions[i]:
+            img = Image.new("RGB", (width, bar), (20, 20, 24))
+            ImageDraw.Draw(img).text((6, 5), captions[i], fill=(235, 235, 235))
+            out.append(np.asarray(img))
+        out.append(np.pad(row, ((0, 0), (0, width - row.shape[1]), (0, 0))))
+    return np.concatenate(out, axis=0)
+
+
 def keyframe_strip(frames: list[np.ndarray], n: int = 8, rows: int = 2) -> np.ndarray:
     """``n`` evenly spaced frames tiled in ``rows`` rows (left to right, top to bottom)."""
     idx = np.linspace(0, len(frames) - 1, n).round().astype(int)
@@ -119,13 +187,19 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.setdefault("MUJOCO_GL", "egl")
         from PIL import Image
 
+        from actors.check_shooter import _cfg as check_cfg
         from actors.env import PenaltyEnv
 
         env = PenaltyEnv(cfg.env)
         out = Path(args.keyframes)
         out.parent.mkdir(parents=True, exist_ok=True)
-        Image.fromarray(kick_and_save(env, args.seed)).save(out)
-        print(f"wrote {out} (outcome {env.result().outcome})")
+        top = kick_and_save(env, args.seed)
+        outcome = env.result().outcome
+        revisions, captions = revision_rows(PenaltyEnv(check_cfg(cfg.env)), args.seed, width=top.shape[1] // 6,
+                                            height=top.shape[0] // 2)
+        Image.fromarray(captioned([top, revisions], [f"kick (top) and save (outcome: {outcome})", "", *captions],
+                                  [2, len(captions)])).save(out)
+        print(f"wrote {out} (outcome {outcome}; {'; '.join(captions)})")
         return 0
     if args.record is not None:
         out = Path(args.record)
