@@ -217,23 +217,32 @@ def shooter_metrics(episodes: int, seed: int, cfg: EnvConfig) -> dict:
 
 
 def body_sweep(episodes: int, seed: int, cfg: EnvConfig,
-               scales: tuple[tuple[str, float, float, float], ...] = BODY_SCALES) -> list[dict]:
+               scales: tuple[tuple[str, float, float, float], ...] = BODY_SCALES, calibrate: bool = True) -> list[dict]:
     """The commitment lead (and revision curve) for each body variant (label, torque_scale, mass_scale,
-    foot_friction_scale)."""
+    foot_friction_scale), each with the kick's direction calibrated for that body (``calibrate``)."""
     leads = revision_leads(cfg.timing.control_hz)
     out = []
     for label, torque, mass, friction in scales:
         robots = dataclasses.replace(cfg.robots, torque_scale=torque, mass_scale=mass,
                                      foot_friction_scale=friction)
-        env = PenaltyEnv(_cfg(dataclasses.replace(cfg, robots=robots)))
+        vcfg = dataclasses.replace(cfg, robots=robots)
+        env = PenaltyEnv(_cfg(vcfg))
         t0 = time.perf_counter()
+        calib = None
+        if calibrate and hasattr(env.shooter, "set_geometry"):
+            # the kick's ball direction depends on the body: calibrate it for this body first (as a user
+            # would after changing the robot), so the curve measures reachability, not aim
+            calib = calibrate_direction(max(2, episodes // 3), seed + 1000, vcfg)
+            env.shooter.set_geometry(dataclasses.replace(env.shooter.geom, direction_gain=calib["direction_gain"],
+                                                         direction_offset=calib["direction_offset"]))
         curve, counts, nominal = revision_curve(env, episodes, seed, list(cfg.pitch.region_centers), leads)
         valid = {ell: v for ell, v in curve.items() if not math.isnan(v)}
         out.append({"label": label, "torque_scale": torque, "mass_scale": mass, "foot_friction_scale": friction,
                     "commitment_lead_s": commitment_lead(valid),
                     "revision_success": {f"{ell:g}": curve[ell] for ell in leads},
                     "nominal_hit_rate": float(np.mean([r.side == i % len(cfg.pitch.region_centers)
-                                                       for i, r in enumerate(nominal)]))})
+                                                       for i, r in enumerate(nominal)])),
+                    "direction_calibration": calib})
         print(f"[check] body {label}: commitment lead {out[-1]['commitment_lead_s']:.3f} s "
               f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     return out
