@@ -232,9 +232,11 @@ def body_sweep(episodes: int, seed: int, cfg: EnvConfig,
         if calibrate and hasattr(env.shooter, "set_geometry"):
             # the kick's ball direction depends on the body: calibrate it for this body first (as a user
             # would after changing the robot), so the curve measures reachability, not aim
-            calib = calibrate_direction(max(2, episodes // 3), seed + 1000, vcfg)
-            env.shooter.set_geometry(dataclasses.replace(env.shooter.geom, direction_gain=calib["direction_gain"],
-                                                         direction_offset=calib["direction_offset"]))
+            calib = calibrate_direction(max(3, episodes // 3), seed + 1000, vcfg)
+            if 0.5 < calib["direction_gain"] < 2.0:          # a body that cannot kick keeps the shipped one
+                env.shooter.set_geometry(dataclasses.replace(
+                    env.shooter.geom, direction_gain=calib["direction_gain"],
+                    direction_offset=calib["direction_offset"]))
         curve, counts, nominal = revision_curve(env, episodes, seed, list(cfg.pitch.region_centers), leads)
         valid = {ell: v for ell, v in curve.items() if not math.isnan(v)}
         out.append({"label": label, "torque_scale": torque, "mass_scale": mass, "foot_friction_scale": friction,
@@ -258,19 +260,23 @@ def calibrate_direction(episodes: int, seed: int, cfg: EnvConfig, aims: tuple[fl
         raise ValueError(f"the {cfg.skills.shooter!r} shooter has no kick geometry to calibrate")
     shooter.set_geometry(dataclasses.replace(shooter.geom, direction_gain=1.0, direction_offset=0.0))
     aims = aims if aims is not None else tuple(sorted(set(cfg.pitch.region_centers) | {0.0}))
-    body, ball = [], []
+    body, ball, kicks = [], [], 0
     for target in aims:
+        yaws = []
         for i in range(episodes):
             res, _, _ = _run(env, seed + i, target)
-            if math.isfinite(res.launch_yaw):
-                body.append(math.atan2(target, cfg.pitch.goal_distance))
-                ball.append(res.launch_yaw)
-    if len(set(body)) < 2:
+            if math.isfinite(res.launch_yaw) and res.outcome != "fall":
+                yaws.append(res.launch_yaw)
+        if yaws:                 # the median kick per aim: a mishit does not tilt the line
+            body.append(math.atan2(target, cfg.pitch.goal_distance))
+            ball.append(float(np.median(yaws)))
+            kicks += len(yaws)
+    if len(body) < 2:
         raise RuntimeError("too few kicks reached the ball to fit the direction calibration")
     gain, offset = np.polyfit(np.array(body), np.array(ball), 1)
     resid = np.array(ball) - (offset + gain * np.array(body))
     return {"direction_gain": float(gain), "direction_offset": float(offset),
-            "residual_std_rad": float(np.std(resid)), "kicks": len(ball)}
+            "residual_std_rad": float(np.std(resid)), "kicks": kicks}
 
 
 def main(argv: list[str] | None = None) -> None:
