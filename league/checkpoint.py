@@ -34,7 +34,7 @@ from collections.abc import Mapping
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from learners.io import atomic_write
+from common.files import atomic_write, atomic_write_json, fsync_dir
 
 log = logging.getLogger(__name__)
 
@@ -49,15 +49,6 @@ class CheckpointError(RuntimeError):
 
 
 # --------------------------------------------------------------------------------------------- atomic files
-def fsync_dir(path: str | os.PathLike[str]) -> None:
-    """fsync a directory so that the entries created, renamed or removed in it are durable."""
-    fd = os.open(os.fspath(path), os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _write_synced(path: Path, data: bytes) -> None:
     with open(path, "wb") as fh:
         fh.write(data)
@@ -70,15 +61,7 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
 
     Readers see either the old file or the new one, never a torn write. Parent directories are created.
     """
-    path = Path(path)
-    atomic_write(path, data)
-    return path
-
-
-def atomic_write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2) -> Path:
-    """:func:`atomic_write_bytes` of ``obj`` as strict JSON (sorted keys; NaN/inf raise ``ValueError``)."""
-    text = json.dumps(obj, indent=indent, sort_keys=True, allow_nan=False) + "\n"
-    return atomic_write_bytes(path, text.encode("utf-8"))
+    return atomic_write(path, data)
 
 
 def sha256_bytes(data: bytes) -> str:

@@ -25,7 +25,6 @@ Calling loop (the league driver, :class:`league.psro.PSROLoop`, and the rollout 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 import time
@@ -38,6 +37,7 @@ from typing import Any
 import numpy as np
 import safetensors.numpy
 
+from common.files import MemberFileError, read_member_weights, tensor_hash
 from league.checkpoint import atomic_write_bytes, atomic_write_json
 from league.payoff import ROLES, PayoffTable, Role, check_role
 
@@ -153,17 +153,8 @@ def copy_weights(weights: Mapping[str, Any]) -> Weights:
     return out
 
 
-def weights_hash(weights: Mapping[str, np.ndarray]) -> str:
-    """sha256 over the tensors in sorted name order: each name, dtype, shape and raw bytes, length-prefixed."""
-    h = hashlib.sha256()
-    for name in sorted(weights):
-        arr = np.ascontiguousarray(weights[name])
-        header = json.dumps([name, arr.dtype.str, list(arr.shape)]).encode("utf-8")
-        h.update(len(header).to_bytes(8, "little"))
-        h.update(header)
-        h.update(arr.nbytes.to_bytes(8, "little"))
-        h.update(arr.tobytes())
-    return h.hexdigest()
+#: The pool's content hash of a snapshot: the project's one tensor hash (:func:`common.files.tensor_hash`).
+weights_hash = tensor_hash
 
 
 class PolicyPool(ABC):
@@ -354,18 +345,10 @@ class LocalPolicyPool(PolicyPool):
             raise PoolError(f"pool {self.root}: {exc.args[0]}") from None
         path = self.weights_path(role, info.member_id)
         try:
-            data = path.read_bytes()
-        except FileNotFoundError:
-            raise PoolError(f"pool member {info.key}: weights file {path} is missing") from None
-        try:
-            weights = safetensors.numpy.load(data)
-        except Exception as exc:  # safetensors raises its own error type for malformed files
-            raise PoolError(f"pool member {info.key}: weights file {path} is corrupt ({exc})") from None
-        actual = weights_hash(weights)
-        if actual != info.content_hash:
-            raise PoolError(f"pool member {info.key}: weights file {path} is corrupt (content hash {actual[:12]}… "
-                            f"does not match the recorded {info.content_hash[:12]}…)")
-        return Member(info=info, weights={k: np.array(v, copy=True) for k, v in weights.items()})
+            weights = read_member_weights(path, info.content_hash, info.key)
+        except MemberFileError as exc:
+            raise PoolError(str(exc)) from None
+        return Member(info=info, weights=weights)
 
     def members(self, role: Role) -> tuple[MemberInfo, ...]:
         return tuple(self._members[check_role(role)])

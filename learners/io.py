@@ -17,11 +17,8 @@ Any unreadable, truncated, tampered or foreign file raises :class:`WeightsFileEr
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import struct
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -30,6 +27,7 @@ import numpy as np
 import safetensors.numpy
 import torch
 
+from common.files import atomic_write, tensor_hash
 from learners.core import Weights
 from learners.model import PolicySpec
 
@@ -42,41 +40,9 @@ class WeightsFileError(ValueError):
     """A weights or learner-state file is missing, unreadable, corrupt or of the wrong kind."""
 
 
-# ------------------------------------------------------------------------------------------- hashing
-def content_hash(tensors: Mapping[str, np.ndarray]) -> str:
-    """sha256 hex digest over the tensors in sorted-name order (name, dtype, shape, then C-order bytes).
-
-    Independent of dict order and of the weights' version: two snapshots hash equal iff their contents do.
-    """
-    h = hashlib.sha256()
-    for name in sorted(tensors):
-        arr = np.asarray(tensors[name], order="C")
-        header = json.dumps([name, arr.dtype.str, list(arr.shape)], separators=(",", ":"))
-        h.update(header.encode())
-        h.update(b"\n")
-        h.update(arr.tobytes())
-    return h.hexdigest()
-
-
-# ------------------------------------------------------------------------------------------- file level
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temp file in the same folder, fsync and rename (never a partial file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+#: The content hash of a weights file's tensors: the project's one tensor hash, shared with the pool and
+#: deploy (:func:`common.files.tensor_hash`).
+content_hash = tensor_hash
 
 
 def _read(path: str | Path, expected_format: str) -> tuple[dict[str, np.ndarray], dict[str, str]]:

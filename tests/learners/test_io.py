@@ -118,8 +118,9 @@ def test_weights_round_trip_and_metadata(tmp_path):
 def test_content_hash_stability():
     tensors = {"b": np.arange(4, dtype=np.float32).reshape(2, 2), "a": np.array([1, 2, 3], dtype=np.int64)}
     digest = content_hash(tensors)
-    # Pinned: a change here silently invalidates every stored pool member's hash.
-    assert digest == "10b1f6eb6d919233c2ff031ced4f00086ae1e9ab32c7cb4f2e249cf2cb47ccfc"
+    # Pinned: a change here silently invalidates every stored weights file's and pool member's hash
+    # (the one tensor hash of common.files, shared with the pool and deploy).
+    assert digest == "87004cdca84f4ce3e417f415e19473e5beb5863f4f29fca78f3c7b0580a181b6"
     assert content_hash(dict(reversed(list(tensors.items())))) == digest           # order-independent
     assert content_hash(Weights(version=5, tensors=tensors).tensors) == digest       # version-independent
     changed = dict(tensors, b=tensors["b"].copy())
