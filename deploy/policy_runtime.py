@@ -8,7 +8,7 @@ carries ``obs_mean`` / ``obs_var`` the history is first normalised as in trainin
 
 Calling loop (the robot runner, 10 Hz)::
 
-    policy = MlpPolicy(load_bundle(path, pubkey))        # shapes checked once here
+    policy = MlpPolicy(load_bundle(path, pubkey))        # deploy.verify; shapes checked once here
     rng = np.random.default_rng(seed)
     while running:
         history = window.array()                         # [history_len, frame_dim], oldest first
@@ -23,7 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deploy.bundle import NORM_MEAN, NORM_VAR, Bundle, BundleError, Manifest, check_tensors
+from deploy.manifest import NORM_MEAN, NORM_VAR, BundleError, Manifest
+from deploy.tensors import check_tensors
+from deploy.verify import Bundle
 
 Activation = Callable[[np.ndarray], np.ndarray]
 
@@ -143,7 +145,7 @@ def policy_from_bundle(bundle: Bundle) -> MlpPolicy:
     except (KeyError, ValueError) as exc:
         if isinstance(exc, BundleError):
             raise
-        raise BundleError(f"bundle {bundle.path}: policy cannot be built ({exc})") from None
+        raise BundleError(f"{bundle.source}: policy cannot be built ({exc})") from None
 
 
 __all__ = ["ACTIVATION_FNS", "Decision", "MlpPolicy", "policy_from_bundle"]

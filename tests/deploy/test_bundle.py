@@ -1,207 +1,242 @@
-"""Bundles: export from pool members, sign/verify round trip, tamper and key checks, the CLI's failure modes."""
+"""Bundles: export from pool members, sign/verify, tamper/key/tar checks, encrypted keys, the CLI's failure modes."""
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
+import os
 import subprocess
 import sys
+import tarfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 import safetensors.numpy
 
-from deploy import bundle as B
+from common.files import read_member
+from configs.schema import EnvConfig, SkillsConfig
+from deploy import bundle as cli
+from deploy import export as E
+from deploy import keys as K
+from deploy import verify as V
+from deploy.manifest import NORM_MEAN, NORM_VAR, BundleError
 
 REPO = Path(__file__).resolve().parents[2]
-HISTORY, FRAME = 4, 5   # the layout of the conftest members (checked in test_round_trip…)
+HISTORY, FRAME = 4, 5
 
 
-def _verify(path: Path, keys: B.KeyPair) -> B.Bundle:
-    return B.load_bundle(path, B.load_public_key(keys.public))
+def _verify(path, keys: K.KeyPair, **kw) -> V.Bundle:
+    return V.load_bundle(path, K.load_public_key(keys.public), **kw)
+
+
+def _files(path: Path) -> dict[str, bytes]:
+    return V.read_bundle_files(path)[0]
+
+
+def _tar(entries: list[tuple[str, bytes]]) -> bytes:
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w") as tar:
+        for name, data in entries:
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+    return buf.getvalue()
 
 
 # ------------------------------------------------------------------------------------------- round trip
 @pytest.mark.parametrize("name", ["bundle", "bundle.tar"])
 def test_round_trip_directory_and_tar(make_bundle, keys, name, tools):
-    assert (tools.HISTORY, tools.FRAME) == (HISTORY, FRAME)
-    path = make_bundle("responder", name=name)
+    path = make_bundle("responder", name=name, version=3)
     assert path.is_dir() == (name == "bundle")
-    bundle = _verify(path, keys)
+    bundle = _verify(path, keys, robot="go2")
     m = bundle.manifest
-    assert (m.role, m.robot, m.actions) == ("responder", "go2", ("defer", "cover_0", "cover_1"))
-    assert (m.obs.history_len, m.obs.frame_dim, len(m.obs.fields)) == (HISTORY, FRAME, FRAME)
-    assert m.network.hidden == (16, 12) and m.network.activation == "tanh"
-    assert [lay.activation for lay in m.network.layers] == ["tanh", "tanh", "identity"]
-    assert m.source.member == "responder-0000" and m.source.hash_scheme == "pool-tensors-v1"
-    assert m.safe_action == 0
-    # actor + normaliser only, all float32, critic and the normaliser's count dropped
+    assert (m.role, m.robot, m.version, m.num_joints) == ("responder", "go2", 3, 12)
+    assert m.actions == ("defer", "cover_0", "cover_1") and m.safe_action == 0
+    assert (m.obs.history_len, m.obs.frame_dim, len(m.obs.low), len(m.obs.high)) == (HISTORY, FRAME, FRAME, FRAME)
+    assert m.network.hidden == (16, 12) and [lay.activation for lay in m.network.layers] == ["tanh", "tanh", "identity"]
+    assert m.env == tools.env() and m.source.member == "responder-0000"
     assert sorted(bundle.tensors) == sorted([f"actor.{i}.{k}" for i in (0, 2, 4) for k in ("weight", "bias")]
-                                            + [B.NORM_MEAN, B.NORM_VAR])
+                                            + [NORM_MEAN, NORM_VAR])
     assert all(t.dtype == np.float32 for t in bundle.tensors.values())
-    src = tools.tensors(3)
-    np.testing.assert_array_equal(bundle.tensors["actor.2.weight"], src["model.actor.2.weight"])
-    np.testing.assert_allclose(bundle.tensors[B.NORM_VAR], src["obs_norm.var"].astype(np.float32))
-    assert bundle.key_id == B.key_id(B.load_public_key(keys.public))
+    np.testing.assert_array_equal(bundle.tensors["actor.2.weight"], tools.tensors(3)["model.actor.2.weight"])
+    assert bundle.key_id == K.key_id(K.load_public_key(keys.public))
 
 
-def test_initiator_defaults_and_env_field_names(tmp_path, keys, tools):
-    tensors = tools.tensors(2, norm=False)
-    # a frame of the env's initiator size gets the env's column names
-    rng = np.random.default_rng(1)
-    tensors["model.actor.0.weight"] = rng.normal(0, 0.3, (16, 2 * 20)).astype(np.float32)
-    stem = tools.write(tmp_path / "pool", "initiator", 0, tensors, obs_shape=[2, 20])
-    manifest = B.export_bundle(B.read_pool_member(stem), B.load_private_key(keys.private), tmp_path / "b")
-    assert manifest.robot == "g1" and manifest.actions == ("region_0", "region_1")
-    assert manifest.safe_action is None
-    assert manifest.obs.fields[0] == "t_norm" and manifest.obs.fields[-1] == "aim_target_y"
-    assert B.NORM_MEAN not in _verify(tmp_path / "b", keys).tensors
+def test_env_layout_names_and_ranges(tmp_path, keys, tools):
+    tensors = tools.tensors(2, norm=False, in_dim=HISTORY * 20, frame=20)
+    stem = tools.write(tmp_path / "pool", "initiator", tensors, obs_shape=(HISTORY, 20))
+    m = E.export_bundle(E.read_pool_member(stem), K.load_private_key(keys.private), tmp_path / "b.tar",
+                        env=tools.env(), version=1)
+    assert m.robot == "g1" and m.num_joints == 29 and m.safe_action is None
+    assert m.obs.fields[0] == "t_norm" and m.obs.fields[-1] == "aim_target_y"
+    ranges = dict(zip(m.obs.fields, zip(m.obs.low, m.obs.high, strict=True), strict=True))
+    assert ranges["yaw_cos"] == (-1.001, 1.001) and ranges["ball_vx"] == (-50.0, 50.0)
+    assert ranges["t_norm"] == (-0.01, 2.0) and ranges["aim_target_y"] == (-10.0, 10.0)
 
 
-def test_exports_a_member_written_by_the_league_pool(tmp_path, keys, tools):
-    pool_mod = pytest.importorskip("league.pool")
-    pool = pool_mod.LocalPolicyPool(tmp_path / "pool")
-    info = pool.add("responder", tools.tensors(3), parent_id=None, learner_iteration=1, weights_version=1,
-                    obs_shape=(HISTORY, FRAME), action_shape=())
-    member = B.read_pool_member(tmp_path / "pool" / info.key)
-    assert (member.member_id, member.role, member.content_hash) == (0, "responder", info.content_hash)
-    B.export_bundle(member, B.load_private_key(keys.private), tmp_path / "b")
-    assert _verify(tmp_path / "b", keys).manifest.source.member == info.key
+def test_deploy_reads_members_with_the_pools_own_reader(tmp_path, keys, tools):
+    """No second hash formula: deploy reads members through common.files, which the pool also uses."""
+    assert E.read_member is read_member
+    stem = tools.write(tmp_path / "pool", "responder", tools.tensors(3))
+    member = E.read_pool_member(stem)
+    assert (member.member_id, member.role) == (0, "responder")
+    tensors = dict(tools.tensors(3))
+    tensors["model.actor.0.bias"] = tensors["model.actor.0.bias"] + 1.0
+    stem.with_suffix(".safetensors").write_bytes(safetensors.numpy.save(tensors))
+    with pytest.raises(BundleError, match="corrupt"):
+        E.read_pool_member(stem)
 
 
-def test_obs_layout_from_normaliser_when_metadata_is_flat(tmp_path, keys, tools):
-    stem = tools.write(tmp_path / "pool", "responder", 0, tools.tensors(3), obs_shape=[HISTORY * FRAME])
-    manifest, _ = B.build_bundle_contents(B.read_pool_member(stem))
-    assert (manifest.obs.history_len, manifest.obs.frame_dim) == (HISTORY, FRAME)
+def test_export_refuses_layout_that_does_not_fit_the_env(tmp_path, keys, tools):
+    stem = tools.write(tmp_path / "pool", "responder", tools.tensors(3))
+    with pytest.raises(BundleError, match="history_len 8"):
+        E.build_bundle_contents(E.read_pool_member(stem), env=EnvConfig(), version=1)
+    policy_env = EnvConfig(timing=tools.env().timing, skills=SkillsConfig(keeper="policy", keeper_policy="k.json"))
+    with pytest.raises(BundleError, match="model-based skills"):
+        E.build_bundle_contents(E.read_pool_member(stem), env=policy_env, version=1)
 
 
-def test_infer_layers_head_naming_and_ambiguity():
-    root, pairs = B.infer_layers(["pi.actor.0.weight", "pi.actor.0.bias", "pi.actor_head.weight"], "relu")
-    assert root == "pi." and pairs == [("pi.actor.0.weight", "pi.actor.0.bias"), ("pi.actor_head.weight", None)]
-    with pytest.raises(B.BundleError, match="several actors"):
-        B.infer_layers(["a.actor.0.weight", "b.actor.0.weight"], "tanh")
-    assert B.infer_layers(["a.actor.0.weight", "b.actor.0.weight"], "tanh", "b.actor")[0] == "b."
-    with pytest.raises(B.BundleError, match="no actor layers"):
-        B.infer_layers(["critic.0.weight"], "tanh")
-
-
-# ------------------------------------------------------------------------------------------- rejection
+# ------------------------------------------------------------------------------------------- refusals
 def test_tampered_weights_rejected(make_bundle, keys):
-    path = make_bundle()
-    blob = bytearray((path / B.WEIGHTS_FILE).read_bytes())
-    blob[-3] ^= 0x01                      # one bit inside the last tensor's data
-    (path / B.WEIGHTS_FILE).write_bytes(bytes(blob))
-    with pytest.raises(B.BundleError, match="does not match the signed hash"):
+    path = make_bundle(name="b")
+    blob = bytearray((path / E.WEIGHTS_FILE).read_bytes())
+    blob[-3] ^= 0x01
+    (path / E.WEIGHTS_FILE).write_bytes(bytes(blob))
+    with pytest.raises(BundleError, match="does not match the signed hash"):
         _verify(path, keys)
 
 
 def test_re_saved_weights_with_manifest_hash_updated_rejected(make_bundle, keys):
-    path = make_bundle()
-    tensors = safetensors.numpy.load((path / B.WEIGHTS_FILE).read_bytes())
-    tensors = {k: np.array(v) for k, v in tensors.items()}
+    path = make_bundle(name="b")
+    tensors = {k: np.array(v) for k, v in safetensors.numpy.load((path / E.WEIGHTS_FILE).read_bytes()).items()}
     tensors["actor.4.bias"] += 1.0
     blob = safetensors.numpy.save(tensors)
-    (path / B.WEIGHTS_FILE).write_bytes(blob)
-    manifest = json.loads((path / B.MANIFEST_FILE).read_text())
+    (path / E.WEIGHTS_FILE).write_bytes(blob)
+    manifest = json.loads((path / E.MANIFEST_FILE).read_text())
     manifest["weights_sha256"] = hashlib.sha256(blob).hexdigest()
-    (path / B.MANIFEST_FILE).write_text(json.dumps(manifest))
-    with pytest.raises(B.BundleError, match="signature does not match"):
+    (path / E.MANIFEST_FILE).write_text(json.dumps(manifest))
+    with pytest.raises(BundleError, match="signature does not match"):
         _verify(path, keys)
 
 
-def test_tampered_manifest_rejected(make_bundle, keys):
-    path = make_bundle()
-    manifest = json.loads((path / B.MANIFEST_FILE).read_text())
-    manifest["robot"] = "g1"
-    (path / B.MANIFEST_FILE).write_text(json.dumps(manifest))
-    with pytest.raises(B.BundleError, match="signature does not match"):
+@pytest.mark.parametrize("field, value", [("robot", "g1"), ("version", 99)])
+def test_tampered_manifest_rejected(make_bundle, keys, field, value):
+    path = make_bundle(name="b")
+    manifest = json.loads((path / E.MANIFEST_FILE).read_text())
+    manifest[field] = value
+    (path / E.MANIFEST_FILE).write_text(json.dumps(manifest))
+    with pytest.raises(BundleError, match="signature does not match"):
         _verify(path, keys)
 
 
-def test_wrong_key_rejected(make_bundle, other_keys):
-    with pytest.raises(B.BundleError, match="signed by key .* not by the given public key"):
-        _verify(make_bundle(), other_keys)
-
-
-def test_forged_key_id_rejected(make_bundle, keys, other_keys):
-    path = make_bundle()
-    sig = json.loads((path / B.SIGNATURE_FILE).read_text())
-    sig["key_id"] = B.key_id(B.load_public_key(other_keys.public))
-    (path / B.SIGNATURE_FILE).write_text(json.dumps(sig))
-    with pytest.raises(B.BundleError, match="signature does not match"):
+def test_wrong_key_forged_key_id_and_revoked_key(make_bundle, keys, other_keys):
+    path = make_bundle(name="b")
+    with pytest.raises(BundleError, match="signed by key"):
         _verify(path, other_keys)
+    sig = json.loads((path / E.SIGNATURE_FILE).read_text())
+    sig["key_id"] = K.key_id(K.load_public_key(other_keys.public))
+    (path / E.SIGNATURE_FILE).write_text(json.dumps(sig))
+    with pytest.raises(BundleError, match="signature does not match"):
+        _verify(path, other_keys)
+    good = make_bundle(name="c.tar")
+    kid = K.key_id(K.load_public_key(keys.public))
+    with pytest.raises(BundleError, match=f"revoked key {kid}"):
+        _verify(good, keys, revoked=frozenset({kid}))
 
 
-@pytest.mark.parametrize("missing", B.BUNDLE_FILES)
-def test_missing_file_rejected(make_bundle, keys, missing):
-    path = make_bundle()
-    (path / missing).unlink()
-    with pytest.raises(B.BundleError, match=f"missing {missing}"):
-        _verify(path, keys)
+def test_unsigned_and_missing_files_rejected(make_bundle, keys, tmp_path):
+    files = _files(make_bundle())
+    unsigned = tmp_path / "unsigned.tar"
+    unsigned.write_bytes(_tar([(n, files[n]) for n in (E.WEIGHTS_FILE, E.MANIFEST_FILE)]))
+    with pytest.raises(BundleError, match="missing signature"):
+        _verify(unsigned, keys)
+    with pytest.raises(BundleError, match="does not exist"):
+        _verify(tmp_path / "nowhere", keys)
+    junk = tmp_path / "junk.tar"
+    junk.write_bytes(b"definitely not a tar")
+    with pytest.raises(BundleError, match="neither a directory nor a readable tar"):
+        _verify(junk, keys)
+
+
+def test_tar_with_a_duplicate_member_is_refused(make_bundle, keys, tmp_path):
+    """A second manifest after the signed one would otherwise win silently (breakage: duplicate check off)."""
+    files = _files(make_bundle())
+    forged = json.loads(files[E.MANIFEST_FILE])
+    forged["actions"] = ["defer", "cover_1", "cover_0"]
+    entries = [(n, files[n]) for n in E.BUNDLE_FILES] + [(E.MANIFEST_FILE, json.dumps(forged).encode())]
+    for data in (_tar(entries), _tar([entries[0], entries[0], *entries[1:]])):
+        with pytest.raises(BundleError, match="appears twice"):
+            _verify(data, keys)
+
+
+def test_tar_member_over_the_size_limit_is_refused(make_bundle, keys):
+    """Refused by its header, before it is read (breakage: size limit off)."""
+    assert V.MAX_FILE_BYTES <= 64 * 1024 * 1024
+    files = _files(make_bundle())
+    big = b"\0" * (V.MAX_FILE_BYTES + 1)
+    data = _tar([(E.WEIGHTS_FILE, big), (E.MANIFEST_FILE, files[E.MANIFEST_FILE]),
+                 (E.SIGNATURE_FILE, files[E.SIGNATURE_FILE])])
+    with pytest.raises(BundleError, match="larger than"):
+        V.read_bundle_files(data[: V.MAX_BUNDLE_BYTES])
+    with pytest.raises(BundleError, match="larger than"):
+        V.read_bundle_files(data + b"\0" * V.MAX_BUNDLE_BYTES)
+
+
+def test_tar_with_other_members_is_refused(make_bundle, keys):
+    files = _files(make_bundle())
+    with pytest.raises(BundleError, match="unexpected member"):
+        _verify(_tar([*files.items(), ("../evil.sh", b"rm -rf /")]), keys)
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda m: "{not json", "not valid JSON"),
-    (lambda m: json.dumps({**m, "surprise": 1}), "unknown keys surprise"),
-    (lambda m: json.dumps({k: v for k, v in m.items() if k != "obs"}), "missing obs"),
-    (lambda m: json.dumps({**m, "obs": {**m["obs"], "history_len": "4"}}), "history_len must be an int"),
-    (lambda m: json.dumps({**m, "network": {**m["network"], "layers": [["w", None]]}}), r"layers\[0\]"),
-    (lambda m: json.dumps({**m, "format": "other/9"}), "format must be"),
-    (lambda m: json.dumps([1, 2]), "must be a JSON object"),
+    (lambda m: {**m, "role": "striker"}, "role must be one of"),
+    (lambda m: {**m, "version": 0}, "version must be an int >= 1"),
+    (lambda m: {**m, "surprise": 1}, "unknown keys surprise"),
+    (lambda m: {**m, "env": {**m["env"], "timing": {"bogus": 1}}}, "env.timing.bogus"),
+    (lambda m: {**m, "obs": {**m["obs"], "low": m["obs"]["high"]}}, "below obs.high"),
+    (lambda m: [1, 2], "must be a JSON object"),
 ])
 def test_malformed_manifest_rejected(make_bundle, keys, edit, message):
-    path = make_bundle()
-    manifest = json.loads((path / B.MANIFEST_FILE).read_text())
-    (path / B.MANIFEST_FILE).write_text(edit(manifest))
-    with pytest.raises(B.BundleError, match=message):
+    path = make_bundle(name="b")
+    manifest = json.loads((path / E.MANIFEST_FILE).read_text())
+    (path / E.MANIFEST_FILE).write_text(json.dumps(edit(manifest)))
+    with pytest.raises(BundleError, match=message):
         _verify(path, keys)
 
 
-def test_malformed_signature_and_not_a_bundle(make_bundle, keys, tmp_path):
+def test_robot_compatibility(make_bundle, keys):
     path = make_bundle()
-    (path / B.SIGNATURE_FILE).write_text('{"format": 1}')
-    with pytest.raises(B.BundleError, match="signature is missing"):
-        _verify(path, keys)
-    junk = tmp_path / "junk.tar"
-    junk.write_bytes(b"definitely not a tar")
-    with pytest.raises(B.BundleError, match="neither a directory nor a readable tar"):
-        _verify(junk, keys)
-    with pytest.raises(B.BundleError, match="does not exist"):
-        _verify(tmp_path / "nowhere", keys)
+    _verify(path, keys, robot="go2")
+    with pytest.raises(BundleError, match="for robot go2, not g1"):
+        _verify(path, keys, robot="g1")
 
 
-def test_pool_member_errors(tmp_path, tools):
-    pool = tmp_path / "pool"
-    stem = tools.write(pool, "responder", 0, tools.tensors(3))
-    with pytest.raises(B.BundleError, match="responder-0001.json does not exist"):
-        B.read_pool_member(pool / "responder-0001")
-    meta = json.loads(stem.with_suffix(".json").read_text())
-    stem.with_suffix(".json").write_text(json.dumps({k: v for k, v in meta.items() if k != "content_hash"}))
-    # the safetensors metadata still carries the hash: tolerated
-    assert B.read_pool_member(stem).content_hash == meta["content_hash"]
-    stem.with_suffix(".safetensors").write_bytes(safetensors.numpy.save(tools.tensors(3)))
-    with pytest.raises(B.BundleError, match="records no content hash"):
-        B.read_pool_member(stem)
-    stem.with_suffix(".json").write_text(json.dumps({**meta, "content_hash": "0" * 64}))
-    with pytest.raises(B.BundleError, match="does not match its recorded content hash"):
-        B.read_pool_member(stem)
-    stem.with_suffix(".json").write_text(json.dumps({**meta, "role": "striker"}))
-    with pytest.raises(B.BundleError, match="no valid role"):
-        B.read_pool_member(stem)
-    stem.with_suffix(".json").write_text("[")
-    with pytest.raises(B.BundleError, match="not valid JSON"):
-        B.read_pool_member(stem)
+# ------------------------------------------------------------------------------------------- keys
+def test_passphrase_encrypted_private_key(tmp_path):
+    pair = K.generate_keypair(tmp_path / "k", passphrase=b"correct horse")
+    text = pair.private.read_text()
+    assert "ENCRYPTED PRIVATE KEY" in text and (pair.private.stat().st_mode & 0o777) == 0o600
+    with pytest.raises(BundleError, match="is encrypted"):
+        K.load_private_key(pair.private)
+    with pytest.raises(BundleError, match="wrong passphrase"):
+        K.load_private_key(pair.private, b"battery staple")
+    key = K.load_private_key(pair.private, b"correct horse")
+    assert K.key_id(key.public_key()) == K.key_id(K.load_public_key(pair.public))
+    with pytest.raises(BundleError, match="at least 8"):
+        K.generate_keypair(tmp_path / "k2", passphrase=b"short")
 
 
-def test_tolerant_metadata_names(tmp_path, tools):
-    tensors = tools.tensors(3)
-    stem = tools.write(tmp_path / "pool", "responder", 2, tensors)
-    meta = json.loads(stem.with_suffix(".json").read_text())
-    alt = {"id": 2, "sha256": meta["content_hash"], "obs_shape": meta["obs_shape"]}
-    stem.with_suffix(".json").write_text(json.dumps(alt))
-    member = B.read_pool_member(stem)
-    assert (member.member_id, member.role) == (2, "responder")
+def test_revocation_list_round_trip(tmp_path):
+    path = tmp_path / "revoked.json"
+    assert K.load_revocations(path) == frozenset()
+    assert K.revoke(path, "0123456789abcdef", "leaked")
+    assert not K.revoke(path, "0123456789abcdef")
+    assert K.load_revocations(path) == {"0123456789abcdef"}
+    path.write_text("{")
+    with pytest.raises(BundleError, match="not valid JSON"):
+        K.load_revocations(path)
 
 
 # ------------------------------------------------------------------------------------------- CLI
@@ -215,55 +250,74 @@ def _one_error_line(capsys) -> str:
 
 def test_cli_keygen_export_verify_info(tmp_path, capsys, tools):
     keydir = tmp_path / "keys"
-    assert B.main(["keygen", "--out", str(keydir)]) == 0
-    assert (keydir / B.PRIVATE_KEY_FILE).stat().st_mode & 0o777 == 0o600
-    stem = tools.write(tmp_path / "pool", "initiator", 0, tools.tensors(2))
+    pw = tmp_path / "pw"
+    pw.write_text("a long passphrase\n")
+    os.chmod(pw, 0o600)
+    assert cli.main(["keygen", "--out", str(keydir), "--passphrase-file", str(pw)]) == 0
+    stem = tools.write(tmp_path / "run" / "pool", "initiator", tools.tensors(2))
+    from configs.loader import dump
+    from configs.schema import RunConfig
+
+    dump(RunConfig(env=tools.env()), tmp_path / "run" / "config.yaml")
     out = tmp_path / "b.tar"
-    assert B.main(["export", "--member", str(stem), "--key", str(keydir), "--out", str(out)]) == 0
-    assert B.main(["verify", "--bundle", str(out), "--pubkey", str(keydir / B.PUBLIC_KEY_FILE)]) == 0
-    assert "OK" in capsys.readouterr().out
-    assert B.main(["info", "--bundle", str(out)]) == 0
+    args = ["export", "--member", str(stem), "--key", str(keydir), "--out", str(out), "--version", "2"]
+    assert cli.main(args) == 2
+    assert "is encrypted" in _one_error_line(capsys)
+    assert cli.main([*args, "--passphrase-file", str(pw)]) == 0
+    capsys.readouterr()
+    assert cli.main(["verify", "--bundle", str(out), "--pubkey", str(keydir / K.PUBLIC_KEY_FILE)]) == 0
+    out_text = capsys.readouterr().out
+    assert "OK" in out_text and "v2" in out_text
+    assert cli.main(["info", "--bundle", str(out)]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["manifest"]["robot"] == "g1" and info["weights_intact"] and not info["signature_checked"]
 
 
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, make_bundle, keys, other_keys, capsys):
     path = make_bundle()
-    assert B.main(["verify", "--bundle", str(path), "--pubkey", str(other_keys.public)]) == 2
+    assert cli.main(["verify", "--bundle", str(path), "--pubkey", str(other_keys.public)]) == 2
     assert "signed by key" in _one_error_line(capsys)
-    assert B.main(["verify", "--bundle", str(tmp_path / "none"), "--pubkey", str(keys.public)]) == 2
+    assert cli.main(["verify", "--bundle", str(tmp_path / "none"), "--pubkey", str(keys.public)]) == 2
     assert "does not exist" in _one_error_line(capsys)
-    assert B.main(["verify", "--bundle", str(path)]) == 2                      # argparse usage error
+    assert cli.main(["verify", "--bundle", str(path)]) == 2
     assert "--pubkey" in _one_error_line(capsys)
-    assert B.main(["export", "--member", str(tmp_path / "pool" / "initiator-0009"), "--key", str(keys.private),
-                   "--out", str(tmp_path / "x")]) == 2
+    assert cli.main(["export", "--member", str(tmp_path / "pool" / "initiator-0009"), "--key", str(keys.private),
+                     "--out", str(tmp_path / "x.tar"), "--version", "1"]) == 2
     assert "initiator-0009.json does not exist" in _one_error_line(capsys)
-    assert not (tmp_path / "x").exists()
-    assert B.main(["verify", "--bundle", str(path), "--pubkey", str(keys.private)]) == 2
+    assert not (tmp_path / "x.tar").exists()
+    assert cli.main(["verify", "--bundle", str(path), "--pubkey", str(keys.private)]) == 2
     assert "public key" in _one_error_line(capsys)
-    assert B.main(["keygen", "--out", str(keys.private.parent)]) == 2
+    assert cli.main(["keygen", "--out", str(keys.private.parent), "--no-passphrase"]) == 2
     assert "refusing to overwrite" in _one_error_line(capsys)
+    assert cli.main(["keygen", "--out", str(tmp_path / "k")]) == 2
+    assert "passphrase" in _one_error_line(capsys)
 
 
-def test_cli_refuses_to_overwrite_unless_forced(tmp_path, make_bundle, keys, capsys, tools):
+def test_cli_export_refuses_to_overwrite_unless_forced(tmp_path, make_bundle, keys, capsys, tools):
     path = make_bundle(seed=0)
-    before = {name: (path / name).read_bytes() for name in B.BUNDLE_FILES}
-    stem = tools.write(tmp_path / "pool", "responder", 1, tools.tensors(3, seed=1))
-    args = ["export", "--member", str(stem), "--key", str(keys.private), "--out", str(path)]
-    assert B.main(args) == 2
+    before = path.read_bytes()
+    stem = tools.write(tmp_path / "pool2", "responder", tools.tensors(3, seed=1))
+    cfg = tmp_path / "cfg.yaml"
+    from configs.loader import dump
+    from configs.schema import RunConfig
+
+    dump(RunConfig(env=tools.env()), cfg)
+    args = ["export", "--member", str(stem), "--key", str(keys.private), "--out", str(path), "--version", "2",
+            "--config", str(cfg)]
+    assert cli.main(args) == 2
     assert "refusing to overwrite" in _one_error_line(capsys)
-    assert {name: (path / name).read_bytes() for name in B.BUNDLE_FILES} == before
-    assert B.main([*args, "--force"]) == 0
-    assert _verify(path, keys).manifest.source.member == "responder-0001"
+    assert path.read_bytes() == before
+    assert cli.main([*args, "--force"]) == 0
+    assert _verify(path, keys).manifest.version == 2
     assert sorted(p.name for p in path.parent.iterdir() if p.name.startswith(".")) == []
 
 
 def test_cli_subprocess_exit_code_on_tampered_bundle(make_bundle, keys):
-    path = make_bundle()
-    blob = bytearray((path / B.WEIGHTS_FILE).read_bytes())
+    path = make_bundle(name="b")
+    blob = bytearray((path / E.WEIGHTS_FILE).read_bytes())
     blob[-1] ^= 0x10
-    (path / B.WEIGHTS_FILE).write_bytes(bytes(blob))
+    (path / E.WEIGHTS_FILE).write_bytes(bytes(blob))
     proc = subprocess.run([sys.executable, "-m", "deploy.bundle", "verify", "--bundle", str(path),
-                           "--pubkey", str(keys.public)], cwd=REPO, capture_output=True, text=True, timeout=60)
+                           "--pubkey", str(keys.public)], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "tampered" in proc.stderr

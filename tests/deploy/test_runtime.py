@@ -9,15 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy import bundle as B
+from deploy.export import export_bundle, read_pool_member
+from deploy.keys import load_private_key, load_public_key
 from deploy.policy_runtime import MlpPolicy
+from deploy.verify import load_bundle
 
 
 def _export(tmp_path, keys, tools, tensors, role="responder", **options) -> MlpPolicy:
-    stem = tools.write(tmp_path / "pool", role, 0, tensors)
-    out = tmp_path / "bundle"
-    B.export_bundle(B.read_pool_member(stem), B.load_private_key(keys.private), out, **options)
-    return MlpPolicy(B.load_bundle(out, B.load_public_key(keys.public)))
+    stem = tools.write(tmp_path / "pool", role, tensors)
+    out = tmp_path / "bundle.tar"
+    export_bundle(read_pool_member(stem), load_private_key(keys.private), out, env=tools.env(), version=1, **options)
+    return MlpPolicy(load_bundle(out, load_public_key(keys.public)))
 
 
 def test_matches_torch_actor_with_normaliser(tmp_path, keys, tools):
@@ -106,7 +108,8 @@ def test_bad_histories_raise(tmp_path, keys, tools):
 def test_runtime_does_not_import_torch(tmp_path, make_bundle, keys):
     path = make_bundle()
     code = ("import sys, numpy as np\n"
-            "from deploy.bundle import load_bundle, load_public_key\n"
+            "from deploy.verify import load_bundle\n"
+            "from deploy.keys import load_public_key\n"
             "from deploy.policy_runtime import MlpPolicy\n"
             f"p = MlpPolicy(load_bundle({str(path)!r}, load_public_key({str(keys.public)!r})))\n"
             "p.act(np.zeros((p.history_len, p.frame_dim)))\n"
