@@ -1,22 +1,27 @@
-"""The robot runner: a verified bundle's policy at 10 Hz between the robot's observations and its skill.
+"""The robot-side runner: the bundle's game policy (event-driven) and its S-WBC (50 Hz) over Zenoh.
 
-``python -m deploy.runner --bundle B --pubkey P --robot g1|go2 [--zenoh-listen tcp/127.0.0.1:PORT]
-[--connect ENDPOINT] [--max-seconds S]`` verifies the bundle (exit 2 with one line on stderr if it fails),
-subscribes to ``penalty/<robot>/obs`` and ``penalty/<robot>/estop``, keeps the last ``history_len`` frames,
-and every decision tick publishes a :class:`~deploy.bridge.Command` on ``penalty/<robot>/cmd`` (through the
-:mod:`deploy.safety` gate) and, twice a second, a heartbeat on ``penalty/<robot>/heartbeat``. A status line
-goes to stdout every second. On exit (``--max-seconds``, SIGINT or SIGTERM) it publishes one last safe command.
+``python -m deploy.runner --robot go2 --pubkey P --store DIR [--bundle B] [--zenoh-config F]
+[--listen EP] [--connect EP] [--state-dir DIR] [--max-seconds S]`` loads the installed bundle from the
+robot's store (``--bundle`` installs one first: refused unless newer), and then works on what arrives:
 
-History: frames are pushed in arrival order; until ``history_len`` have arrived the oldest one is repeated
-(as the training environment pads its histories). After a watchdog trip the window restarts empty, so the
-policy never sees a history that spans the gap.
+* every observation frame (``penalty/<robot>/obs``) is checked (size, finite, column ranges, robot-time
+  order, rate) and decided on at once: the strategic command leaves on ``penalty/<robot>/cmd`` carrying the
+  frame's sequence number and stamp, and becomes the skill's command for the next tick;
+* every robot state (``penalty/<robot>/state``) runs one skill tick on the runner's mirror of the body; the
+  clamped joint command leaves on ``penalty/<robot>/joint_cmd`` carrying the state's sequence and stamp;
+  when the frames stop (robot time) the skill gets the safe command;
+* the e-stop (``penalty/<robot>/estop``, ``penalty/all/estop``) is persisted in ``--state-dir``: safe
+  commands from then on, also after a restart;
+* bundles pushed to ``penalty/<robot>/bundle`` are verified and installed (:mod:`deploy.bundle_topic`) and
+  swapped in only at a safe state (the robot not armed, or no robot state for a second).
+
+Bad input is one line on stderr and exit 2. The runner stops on SIGINT/SIGTERM or ``--max-seconds``.
 
 Calling loop (what :func:`main` does)::
 
-    bundle = load_bundle(path, load_public_key(pubkey))
-    with ZenohBridge(robot, RUNNER_CHANNELS, listen=listen, connect=connect, frame_dim=D) as bridge:
-        runner = PolicyRunner(MlpPolicy(bundle), bridge, safety=SafetyConfig(watchdog_ms=300))
-        runner.run(max_seconds=60.0, stop=stop_event)    # calls runner.tick() at rate_hz
+    runner = Runner("go2", store.load_installed(pub), ZenohBridge(cfg), state_dir=dir)
+    runner.start()                      # subscriptions: everything happens in the callbacks
+    stop.wait(); runner.close()
 """
 
 from __future__ import annotations
@@ -26,277 +31,227 @@ import signal
 import sys
 import threading
 import time
-from collections import deque
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
+from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
-from deploy.bridge import (
-    FLAG_ESTOP,
-    FLAG_HELD,
-    FLAG_INVALID,
-    FLAG_WATCHDOG,
-    RUNNER_CHANNELS,
-    STATE_ESTOP,
-    STATE_NAMES,
-    STATE_RUNNING,
-    STATE_WAITING,
-    STATE_WATCHDOG,
-    Bridge,
-    Command,
-    Heartbeat,
-)
-from deploy.bundle import BundleError, load_bundle, load_public_key
-from deploy.policy_runtime import MlpPolicy, policy_from_bundle
-from deploy.safety import SafetyConfig, SafetyGate
+from deploy.bridge import Bridge, Delivery
+from deploy.cli import CliError, Parser, positive, run
+from deploy.decider import Decider
+from deploy.estop import EStopStore
+from deploy.install import BundleStore
+from deploy.keys import load_public_key
+from deploy.manifest import ROBOTS
+from deploy.messages import Channel, Command, CommandFlag, Heartbeat, RobotState, StateFlag
+from deploy.policy_runtime import policy_from_bundle
+from deploy.safety import SafetyConfig
+from deploy.skill_host import SkillHost
+from deploy.verify import Bundle
+from deploy.wire import DecodeError
+from deploy.zenoh_config import ZenohOptions, add_zenoh_args, build_config
+
+#: No robot state for this long (runner clock) counts as idle: a safe moment to swap bundles.
+IDLE_S = 1.0
 
 
-class HistoryWindow:
-    """The last ``history_len`` observation frames, oldest first, padded with the oldest until full."""
+class Runner:
+    """One robot's policy and skill over a :class:`~deploy.bridge.Bridge` (see the module docstring)."""
 
-    def __init__(self, history_len: int, frame_dim: int) -> None:
-        if history_len < 1 or frame_dim < 1:
-            raise ValueError(f"history window needs history_len, frame_dim >= 1, got {history_len}, {frame_dim}")
-        self.history_len = history_len
-        self.frame_dim = frame_dim
-        self._frames: deque[np.ndarray] = deque(maxlen=history_len)
-
-    def __len__(self) -> int:
-        return len(self._frames)
-
-    def push(self, values: np.ndarray) -> None:
-        """Append one frame (``ValueError`` if it has the wrong size or non-finite values)."""
-        v = np.asarray(values, dtype=np.float32).reshape(-1)
-        if v.size != self.frame_dim:
-            raise ValueError(f"frame has {v.size} values, expected {self.frame_dim}")
-        if not np.all(np.isfinite(v)):
-            raise ValueError("frame has non-finite values")
-        self._frames.append(v.copy())
-
-    def clear(self) -> None:
-        """Forget every frame."""
-        self._frames.clear()
-
-    def array(self) -> np.ndarray:
-        """The history ``[history_len, frame_dim]`` (``ValueError`` while empty)."""
-        if not self._frames:
-            raise ValueError("history window is empty")
-        pad = [self._frames[0]] * (self.history_len - len(self._frames))
-        return np.stack([*pad, *self._frames])
-
-
-@dataclass
-class RunnerCounters:
-    """What the runner has done so far."""
-
-    ticks: int = 0
-    frames: int = 0
-    bad_frames: int = 0
-    commands: int = 0
-    safe_commands: int = 0
-    overruns: int = 0
-
-
-class PolicyRunner:
-    """Runs a :class:`~deploy.policy_runtime.MlpPolicy` over a :class:`~deploy.bridge.Bridge` at ``rate_hz``."""
-
-    def __init__(self, policy: MlpPolicy, bridge: Bridge, *, safety: SafetyConfig | None = None,
-                 rate_hz: float = 10.0, greedy: bool = True, rng: np.random.Generator | None = None,
-                 heartbeat_period_s: float = 0.5, status_period_s: float = 1.0,
-                 status_out: TextIO | None = None, clock: Callable[[], float] = time.monotonic) -> None:
-        if not rate_hz > 0:
-            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
-        self.policy = policy
+    def __init__(self, robot: str, bundle: Bundle, bridge: Bridge, *, state_dir: str | Path,
+                 greedy: bool = True, seed: int | None = None, status_out: TextIO | None = None,
+                 clock: type[time.monotonic] | None = None) -> None:
+        self.robot = robot
         self.bridge = bridge
-        self.period_s = 1.0 / rate_hz
-        self.greedy = greedy
-        self.rng = rng if rng is not None else np.random.default_rng()
-        self.gate = SafetyGate(policy.n_actions, safe_action=policy.manifest.safe_action, config=safety)
-        self.window = HistoryWindow(policy.history_len, policy.frame_dim)
-        self.counters = RunnerCounters()
-        self.heartbeat_period_s = heartbeat_period_s
-        self.status_period_s = status_period_s
+        self.estop = EStopStore(state_dir)
         self.status_out = status_out
-        self._clock = clock
-        self._started = clock()
-        self._next_heartbeat = self._started
-        self._next_status = self._started
-        self._restart_window = False
-        self.last_command: Command | None = None
-        self.state = STATE_WAITING
+        self._lock = threading.RLock()
+        self._greedy, self._seed = greedy, seed
+        self._pending: Bundle | None = None
+        self.started = time.monotonic()
+        self.last_state_at = -float("inf")
+        self.robot_flags = StateFlag(0)
+        self.commands = 0
+        self.joint_commands = 0
+        self.clamped = 0
+        self.bad_states = 0
+        self.latency_s: list[float] = []
+        self._load(bundle)
 
-    def _name(self, command: Command) -> str:
-        if command.safe or command.action < 0:
-            return "stand" if command.action < 0 else f"{self.policy.actions[command.action]}(safe)"
-        return self.policy.actions[command.action]
+    # ---------------------------------------------------------------- bundles
+    def _load(self, bundle: Bundle) -> None:
+        m = bundle.manifest
+        if m.robot != self.robot:
+            raise CliError(f"{bundle.source} is for robot {m.robot}, not {self.robot}")
+        self.bundle = bundle
+        self.policy = policy_from_bundle(bundle)
+        safety = SafetyConfig(decision_period_s=1.0 / m.env.timing.decision_hz)
+        self.decider = Decider(self.policy, safety, greedy=self._greedy, rng=np.random.default_rng(self._seed))
+        self.host = SkillHost(self.robot, m.env)
+        self.num_joints = self.host.facts.num_joints
 
-    def tick(self) -> Command:
-        """One decision: take new frames, ask the policy, pass the safety gate, publish the command."""
-        now = self._clock()
-        frames = self.bridge.poll_frames()
-        if self._restart_window and frames:
-            self.window.clear()
-            self._restart_window = False
-        for frame in frames:
+    def safe_to_swap(self) -> bool:
+        """The robot is not armed, or it has sent no state for :data:`IDLE_S`."""
+        return not (self.robot_flags & StateFlag.ARMED) or time.monotonic() - self.last_state_at > IDLE_S
+
+    def offer_bundle(self, bundle: Bundle) -> bool:
+        """Swap to ``bundle`` now if safe (True), else at the next safe state (False)."""
+        with self._lock:
+            if self.safe_to_swap():
+                self._load(bundle)
+                self._pending = None
+                return True
+            self._pending = bundle
+            return False
+
+    # ---------------------------------------------------------------- wiring
+    def start(self) -> None:
+        b = self.bridge
+        b.subscribe(self.robot, Channel.ESTOP, self._on_estop)
+        b.subscribe(self.robot, Channel.OBS, self._on_frame)
+        b.subscribe(self.robot, Channel.STATE, self._on_state)
+
+    def _on_estop(self, _: Delivery) -> None:
+        self.estop.engage("zenoh")
+
+    @property
+    def estop_engaged(self) -> bool:
+        return self.estop.engaged or self.bridge.estop_engaged
+
+    def _send_command(self, command: Command, ref_seq: int, ref_stamp: float, episode: int) -> None:
+        self.host.decide(command.action)
+        self.bridge.send(self.robot, Channel.CMD, command.values(), flags=int(command.flags), ref_seq=ref_seq,
+                         ref_stamp=ref_stamp, episode=episode)
+        self.commands += 1
+
+    def _on_frame(self, d: Delivery) -> None:
+        with self._lock:
+            if self.estop_engaged and not self.estop.engaged:
+                self.estop.engage("zenoh")
+            msg = d.msg
+            decision = self.decider.on_frame(msg.values, stamp=msg.stamp, episode=msg.episode,
+                                             estop=self.estop_engaged)
+            if decision is None:
+                return
+            self._send_command(decision.command, msg.seq, msg.stamp, msg.episode)
+            self.latency_s.append(time.monotonic() - d.received)
+            if len(self.latency_s) > 10000:
+                del self.latency_s[:5000]
+
+    def _on_state(self, d: Delivery) -> None:
+        with self._lock:
             try:
-                self.window.push(frame.values)
-            except ValueError:
-                self.counters.bad_frames += 1
-                continue
-            self.gate.observe(frame.received)
-            self.counters.frames += 1
-        estop = self.bridge.estop_engaged
-        proposal: int | None = None
-        confidence = 1.0
-        if not estop and len(self.window):
-            try:
-                decision = self.policy.act(self.window.array(), greedy=self.greedy, rng=self.rng)
-                proposal, confidence = decision.action, float(decision.probs[decision.action])
-            except ValueError:
-                proposal = None
-        command = self.gate.decide(now, proposal, confidence, estop=estop)
-        if command.flags & FLAG_WATCHDOG:
-            self._restart_window = True
-        self.state = (STATE_ESTOP if command.flags & FLAG_ESTOP else STATE_WATCHDOG if command.flags & FLAG_WATCHDOG
-                      else STATE_RUNNING if self.counters.frames else STATE_WAITING)
-        self.bridge.send_command(command)
-        self.last_command = command
-        self.counters.ticks += 1
-        self.counters.commands += 1
-        self.counters.safe_commands += int(command.safe)
-        if now >= self._next_heartbeat:
-            self.bridge.send_heartbeat(self.heartbeat(now))
-            self._next_heartbeat = now + self.heartbeat_period_s
-        if self.status_out is not None and now >= self._next_status:
-            print(self.status_line(now), file=self.status_out, flush=True)
-            self._next_status = now + self.status_period_s
-        return command
+                state = RobotState.from_message(d.msg, self.num_joints)
+            except DecodeError:
+                self.bad_states += 1
+                return
+            self.last_state_at = time.monotonic()
+            self.robot_flags = state.flags
+            if self._pending is not None and self.safe_to_swap():
+                self._load(self._pending)
+                self._pending = None
+            safe = self.decider.on_robot_time(state.stamp, estop=self.estop_engaged)
+            if safe is not None:
+                self._send_command(safe, state.frame_seq, state.stamp, state.episode)
+            command, changed = self.host.tick(state)
+            self.clamped += changed
+            self.bridge.send(self.robot, Channel.JOINT_CMD, command.values(), ref_seq=state.seq,
+                             ref_stamp=state.stamp, episode=state.episode)
+            self.joint_commands += 1
 
-    def heartbeat(self, now: float) -> Heartbeat:
-        """The runner's heartbeat at ``now``."""
-        return Heartbeat(uptime_s=now - self._started, state=self.state, frames=self.counters.frames,
-                         rejected=self.bridge.rejected_total + self.counters.bad_frames,
-                         commands=self.counters.commands, watchdog_trips=self.gate.watchdog.trips)
+    def heartbeat(self) -> Heartbeat:
+        state = 3 if self.estop_engaged else (2 if self.decider.watchdog_safe_sent else int(self.commands > 0))
+        return Heartbeat(uptime_s=time.monotonic() - self.started, state=state, frames=self.decider.accepted,
+                         rejected=self.bridge.rejected_total + sum(self.decider.refused.values()),
+                         commands=self.commands, watchdog_trips=self.decider.gate.watchdog.trips,
+                         bundle_version=self.bundle.manifest.version)
 
-    def status_line(self, now: float) -> str:
-        """One human-readable progress line."""
-        c = self.counters
-        cmd = self.last_command
-        what = "none" if cmd is None else self._name(cmd)
-        flags = [] if cmd is None else [n for bit, n in ((FLAG_WATCHDOG, "watchdog"), (FLAG_ESTOP, "estop"),
-                                                          (FLAG_INVALID, "invalid"), (FLAG_HELD, "held"))
-                                        if cmd.flags & bit]
-        return (f"runner {self.bridge.robot}: t={now - self._started:.1f}s state={STATE_NAMES[self.state]} "
-                f"frames={c.frames} rejected={self.bridge.rejected_total + c.bad_frames} ticks={c.ticks} "
-                f"safe={c.safe_commands} trips={self.gate.watchdog.trips} overruns={c.overruns} "
-                f"cmd={what}{'[' + ','.join(flags) + ']' if flags else ''}")
+    def status_line(self) -> str:
+        lat = np.percentile(self.latency_s, [50, 99]) * 1e3 if self.latency_s else (float("nan"),) * 2
+        return (f"runner {self.robot}: v{self.bundle.manifest.version} estop={self.estop_engaged} "
+                f"frames={self.decider.accepted} refused={dict(self.decider.refused)} cmds={self.commands} "
+                f"joint_cmds={self.joint_commands} clamped={self.clamped} trips={self.decider.gate.watchdog.trips} "
+                f"decide_ms p50={lat[0]:.3f} p99={lat[1]:.3f}")
 
-    def run(self, max_seconds: float | None = None, stop: threading.Event | None = None) -> int:
-        """Tick at ``rate_hz`` until ``max_seconds`` pass or ``stop`` is set; returns the number of ticks.
-
-        The last thing sent is a safe command, so the robot is left standing / deferring.
-        """
-        start = self._clock()
-        deadline = None if max_seconds is None else start + max_seconds
-        next_tick = start
-        ticks = 0
-        try:
-            while not (stop is not None and stop.is_set()):
-                now = self._clock()
-                if deadline is not None and now >= deadline:
-                    break
-                if now < next_tick:
-                    wait = next_tick - now
-                    if stop is not None:
-                        stop.wait(wait)
-                    else:
-                        time.sleep(wait)
-                    continue
-                self.tick()
-                ticks += 1
-                next_tick += self.period_s
-                if self._clock() > next_tick:       # fell behind: skip the missed slots
-                    self.counters.overruns += 1
-                    next_tick = self._clock()
-        finally:
-            final = self.gate.safe_command(0)
-            self.bridge.send_command(final)
-            self.last_command = final
-        return ticks
+    def serve(self, stop: threading.Event, max_seconds: float | None, heartbeat_s: float = 0.5,
+              status_s: float = 1.0) -> None:
+        """Heartbeats and status lines until ``stop`` or ``max_seconds``; the work happens in callbacks."""
+        end = None if max_seconds is None else time.monotonic() + max_seconds
+        next_status = time.monotonic()
+        while not stop.is_set() and (end is None or time.monotonic() < end):
+            with self._lock:
+                self.bridge.send(self.robot, Channel.HEARTBEAT, self.heartbeat().values())
+                if self.status_out is not None and time.monotonic() >= next_status:
+                    print(self.status_line(), file=self.status_out, flush=True)
+                    next_status = time.monotonic() + status_s
+            stop.wait(heartbeat_s)
 
 
 # ------------------------------------------------------------------------------------------- CLI
-class _Parser(argparse.ArgumentParser):
-    """argparse that reports usage errors as one line (exit 2)."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise BundleError(f"{self.prog}: {message}")
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m deploy.runner", description="Run a signed policy bundle on a robot over Zenoh.")
-    p.add_argument("--bundle", required=True, help="bundle directory or .tar")
-    p.add_argument("--pubkey", required=True, help="public key PEM (or key directory)")
-    p.add_argument("--robot", required=True, choices=("g1", "go2"))
-    p.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
-                   help="Zenoh listen endpoint (repeatable; default tcp/127.0.0.1:7447 when no --connect)")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoint of a peer to connect to (repeatable)")
-    p.add_argument("--max-seconds", type=float, help="stop after this long (default: run until SIGINT/SIGTERM)")
-    p.add_argument("--rate-hz", type=float, default=10.0, help="decision rate (default 10)")
-    p.add_argument("--watchdog-ms", type=float, default=300.0, help="observation timeout (default 300 ms)")
-    p.add_argument("--min-change-interval", type=float, default=0.0, metavar="S",
-                   help="least seconds between changes of the commanded action (default 0: off)")
+    p = Parser(prog="python -m deploy.runner", description="Run a robot's installed policy bundle over Zenoh.")
+    p.add_argument("--robot", required=True, choices=ROBOTS)
+    p.add_argument("--pubkey", required=True, help="public key PEM of the bundle signer (or key directory)")
+    p.add_argument("--store", required=True, help="the robot's bundle store (deploy.bundle install)")
+    p.add_argument("--bundle", help="install this bundle into the store first (refused unless newer)")
+    p.add_argument("--state-dir", help="where the e-stop is persisted (default: the store)")
+    p.add_argument("--max-seconds", type=positive(), help="stop after this long (default: until SIGINT/SIGTERM)")
     p.add_argument("--sample", action="store_true", help="sample actions instead of taking the most probable")
     p.add_argument("--seed", type=int, help="seed for --sample")
-    p.add_argument("--status-period", type=float, default=1.0, help="seconds between status lines (default 1)")
+    p.add_argument("--status-period", type=positive(), default=1.0, help="seconds between status lines")
+    add_zenoh_args(p)
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """CLI entry point; 0 after a clean stop, 2 for bad input (one line on stderr)."""
-    try:
-        args = _parser().parse_args(argv)
-        if args.max_seconds is not None and not args.max_seconds > 0:
-            raise BundleError("--max-seconds must be > 0")
-        safety = SafetyConfig(watchdog_ms=args.watchdog_ms, min_change_interval_s=args.min_change_interval)
-        bundle = load_bundle(args.bundle, load_public_key(args.pubkey))
-        if bundle.manifest.robot != args.robot:
-            raise BundleError(f"bundle {args.bundle} is for robot {bundle.manifest.robot}, not {args.robot}")
-        policy = policy_from_bundle(bundle)
-    except (BundleError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+def _main(args: argparse.Namespace) -> int:
+    pub = load_public_key(args.pubkey)
+    store = BundleStore(args.store, robot=args.robot)
+    if args.bundle:
+        record = store.installed()
+        from deploy.verify import load_bundle
 
+        offered = load_bundle(args.bundle, pub, robot=args.robot)
+        if record is None or (offered.manifest.version, offered.manifest.weights_sha256) != \
+                (record.version, record.weights_sha256):
+            store.install(args.bundle, pub)
+    bundle = store.load_installed(pub)
+    options = ZenohOptions.from_args(args)
+    config = build_config(options, default_listen=("tcp/127.0.0.1:7457",))
     from deploy.bridge import ZenohBridge
+    from deploy.bundle_topic import serve_bundles
 
-    listen = args.zenoh_listen or ([] if args.connect else ["tcp/127.0.0.1:7447"])
     try:
-        bridge = ZenohBridge(args.robot, RUNNER_CHANNELS, listen=listen, connect=args.connect,
-                             frame_dim=policy.frame_dim)
-    except Exception as exc:  # zenoh.ZError and endpoint errors: report in one line
-        print(f"error: cannot open Zenoh session ({' '.join(str(exc).split())})", file=sys.stderr)
-        return 2
+        bridge = ZenohBridge(config)
+    except Exception as exc:  # zenoh.ZError: endpoints, TLS files
+        raise CliError(f"cannot open Zenoh session ({' '.join(str(exc).split())})") from None
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        runner = PolicyRunner(policy, bridge, safety=safety, rate_hz=args.rate_hz, greedy=not args.sample,
-                              rng=np.random.default_rng(args.seed), status_period_s=args.status_period,
-                              status_out=sys.stdout)
+        runner = Runner(args.robot, bundle, bridge, state_dir=args.state_dir or args.store, greedy=not args.sample,
+                        seed=args.seed, status_out=sys.stdout)
+        runner.start()
+        queryable = serve_bundles(bridge, args.robot, store, pub, runner)
         m = bundle.manifest
-        print(f"runner {args.robot}: ready, {m.role} policy from {m.source.member} (key {bundle.key_id}), "
-              f"obs {bridge.key(RUNNER_CHANNELS[0])} [{m.obs.history_len}x{m.obs.frame_dim}], "
-              f"listen {listen or '-'} connect {args.connect or '-'}", flush=True)
-        ticks = runner.run(max_seconds=args.max_seconds, stop=stop)
-        print(runner.status_line(time.monotonic()) + f" (stopped after {ticks} ticks)", flush=True)
+        print(f"runner {args.robot}: ready, {m.role} v{m.version} from {m.source.member} (key {bundle.key_id}), "
+              f"skill {m.env.skills.shooter if args.robot == 'g1' else m.env.skills.keeper}, "
+              f"estop {'ENGAGED' if runner.estop_engaged else 'clear'}", flush=True)
+        runner.serve(stop, args.max_seconds, status_s=args.status_period)
+        print(runner.status_line() + " (stopped)", flush=True)
+        queryable.undeclare()
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         bridge.close()
     return 0
 
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry point; 0 after a clean stop, 2 for bad input (one line on stderr)."""
+    return run(lambda: _main(_parser().parse_args(argv)))
+
+
+__all__ = ["CommandFlag", "Runner", "main"]
 
 if __name__ == "__main__":
     sys.exit(main())
