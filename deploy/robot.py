@@ -112,6 +112,7 @@ def _run_sim(args: argparse.Namespace, env: EnvConfig) -> int:
     if not math.isfinite(args.pace) or args.pace < 0:
         raise CliError(f"--pace must be >= 0, got {args.pace}")
     endpoints = _endpoints(args, env)
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     try:
         world = SimWorld(env, endpoints, pace=args.pace, answer_timeout_s=args.answer_timeout)
         print(f"robot sim: serving {', '.join(endpoints)}; waiting for the operator to arm", file=sys.stderr, flush=True)
@@ -129,9 +130,25 @@ def _run_sim(args: argparse.Namespace, env: EnvConfig) -> int:
     except RuntimeError as exc:
         raise CliError(str(exc)) from None
     finally:
+        print(json.dumps({"summary": summary(endpoints)}), flush=True)
         for ep in endpoints.values():
             ep.bridge.close()
     return 0
+
+
+def _exit_on_signal(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+def summary(endpoints: dict[str, RobotEndpoint]) -> dict[str, dict[str, object]]:
+    """Per served robot: armed, e-stop, damping reason and what its session received and rejected."""
+    out: dict[str, dict[str, object]] = {}
+    for robot, ep in endpoints.items():
+        g = ep.guard
+        out[robot] = {"armed": g.armed, "estop": g.estop.engaged, "reason": g.reason.name or "NONE", "trips": g.trips,
+                      "received": {k.split("/")[-1]: v for k, v in ep.bridge.received.items()},
+                      "rejected": dict(ep.bridge.rejected), "refused_arms": ep.refused_arms}
+    return out
 
 
 def _run_unitree(args: argparse.Namespace, env: EnvConfig) -> int:

@@ -60,8 +60,7 @@ class Runner:
     """One robot's policy and skill over a :class:`~deploy.bridge.Bridge` (see the module docstring)."""
 
     def __init__(self, robot: str, bundle: Bundle, bridge: Bridge, *, state_dir: str | Path,
-                 greedy: bool = True, seed: int | None = None, status_out: TextIO | None = None,
-                 clock: type[time.monotonic] | None = None) -> None:
+                 greedy: bool = True, seed: int | None = None, status_out: TextIO | None = None) -> None:
         self.robot = robot
         self.bridge = bridge
         self.estop = EStopStore(state_dir)
@@ -77,6 +76,8 @@ class Runner:
         self.clamped = 0
         self.bad_states = 0
         self.latency_s: list[float] = []
+        self.stopped = False
+        self._last_frame = (0, 0.0, 0)
         self._load(bundle)
 
     # ---------------------------------------------------------------- bundles
@@ -127,6 +128,8 @@ class Runner:
 
     def _on_frame(self, d: Delivery) -> None:
         with self._lock:
+            if self.stopped:
+                return
             if self.estop_engaged and not self.estop.engaged:
                 self.estop.engage("zenoh")
             msg = d.msg
@@ -135,12 +138,15 @@ class Runner:
             if decision is None:
                 return
             self._send_command(decision.command, msg.seq, msg.stamp, msg.episode)
+            self._last_frame = (msg.seq, msg.stamp, msg.episode)
             self.latency_s.append(time.monotonic() - d.received)
             if len(self.latency_s) > 10000:
                 del self.latency_s[:5000]
 
     def _on_state(self, d: Delivery) -> None:
         with self._lock:
+            if self.stopped:
+                return
             try:
                 state = RobotState.from_message(d.msg, self.num_joints)
             except DecodeError:
@@ -159,6 +165,18 @@ class Runner:
             self.bridge.send(self.robot, Channel.JOINT_CMD, command.values(), ref_seq=state.seq,
                              ref_stamp=state.stamp, episode=state.episode)
             self.joint_commands += 1
+
+    def stop(self) -> Command:
+        """Stop on purpose: the safe strategic command goes out last, and no joint command after it (the
+        robot's watchdog then damps within two control periods). Returns the command sent."""
+        with self._lock:
+            self.stopped = True
+            command = self.decider.gate.safe_command(CommandFlag(0))
+            seq, stamp, episode = self._last_frame
+            self.bridge.send(self.robot, Channel.CMD, command.values(), flags=int(command.flags), ref_seq=seq,
+                             ref_stamp=stamp, episode=episode)
+            self.commands += 1
+            return command
 
     def heartbeat(self) -> Heartbeat:
         state = 3 if self.estop_engaged else (2 if self.decider.watchdog_safe_sent else int(self.commands > 0))
@@ -237,7 +255,8 @@ def _main(args: argparse.Namespace) -> int:
               f"skill {m.env.skills.shooter if args.robot == 'g1' else m.env.skills.keeper}, "
               f"estop {'ENGAGED' if runner.estop_engaged else 'clear'}", flush=True)
         runner.serve(stop, args.max_seconds, status_s=args.status_period)
-        print(runner.status_line() + " (stopped)", flush=True)
+        last = runner.stop()
+        print(runner.status_line() + f" (stopped; last command {last.action} safe={last.safe})", flush=True)
         queryable.undeclare()
     finally:
         for sig, handler in previous.items():
@@ -251,7 +270,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run(lambda: _main(_parser().parse_args(argv)))
 
 
-__all__ = ["CommandFlag", "Runner", "main"]
+__all__ = ["Runner", "main"]
 
 if __name__ == "__main__":
     sys.exit(main())

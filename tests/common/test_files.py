@@ -27,13 +27,14 @@ def test_tensor_hash_is_pinned_and_sensitive():
 
 
 def test_pool_learners_and_deploy_share_the_one_hash():
+    import common.files
     from deploy import export
     from league import pool
     from learners import io
 
     assert pool.weights_hash is tensor_hash
     assert io.content_hash is tensor_hash
-    assert export.tensor_hash is tensor_hash
+    assert export.read_member is common.files.read_member          # deploy reads members the pool's way
 
 
 def test_atomic_write_replaces_whole_file_and_keeps_mode(tmp_path: Path):

@@ -1,0 +1,63 @@
+"""Whole penalties over Zenoh between the sim robot process and two runner processes, on loopback:
+agreement with the in-process episode, the same under mutual TLS and access control, and a runner killed
+mid-episode leaving its robot in damping within two control periods."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from deploy.match import Match, demo_bundles
+
+pytest.importorskip("zenoh")
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _match_cli(*args: str) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "deploy.match", "--backend", "sim", "--demo-policies", "--json", *args],
+                          cwd=REPO, capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_match_over_zenoh_equals_the_in_process_episode():
+    out = _match_cli("--seed", "3")
+    assert out["over_zenoh"] is True and out["outcome"] in ("goal", "save", "miss", "fall", "timeout")
+    agree = out["agreement"]
+    assert agree["late_answers"] == 0
+    assert agree["within_tolerance"], agree
+    assert out["match"]["decisions"] > 10 and out["match"]["actions"] == out["reference"]["actions"]
+    assert out["match"]["bodies"]["go2"]["damping_ticks"] == 0 and out["match"]["bodies"]["g1"]["damping_ticks"] == 0
+
+
+def test_match_with_mutual_tls_and_access_control():
+    """The shipped ACLs allow exactly the flows a match needs (the positive side of the security tests)."""
+    out = _match_cli("--seed", "5", "--tls", "--pace", "1")
+    assert out["tls"] is True and out["over_zenoh"] is True
+    assert out["match"]["bodies"]["go2"]["damping_ticks"] == 0
+    assert out["agreement"]["same"]["outcome"]
+
+
+def test_sigkill_runner_mid_episode_damps_its_robot_within_two_control_periods(tmp_path):
+    bundles, pub = demo_bundles(tmp_path / "demo", seed=11)
+    with Match(tmp_path / "work", bundles, pub, seed=11, pace=1.0) as m:
+        m.start()
+        m.arm()
+        time.sleep(1.0)                                   # the episode runs in real time: about 1 s in
+        m.procs["runner-go2"].popen.send_signal(signal.SIGKILL)
+        result = m.result(120.0)
+    go2, g1 = result["bodies"]["go2"], result["bodies"]["g1"]
+    dt = 0.02
+    assert go2["damping_reason"] == "WATCHDOG"
+    assert go2["last_fresh_time"] is not None and go2["first_damping_time"] is not None
+    assert go2["last_fresh_time"] > 0.5                     # it was killed mid-episode, not before it
+    assert go2["first_damping_time"] - go2["last_fresh_time"] <= 2 * dt + 1e-9
+    assert go2["first_damping_time"] - go2["last_fresh_time"] >= 2 * dt - 1e-9     # not sooner: one late tick holds
+    assert g1["damping_ticks"] == 0                          # the other robot's runner is alive

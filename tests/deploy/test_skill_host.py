@@ -1,0 +1,100 @@
+"""The MuJoCo adapter (one place for actuators) and the robot-side skill on its mirror of the body."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from actors.env import PenaltyEnv
+from configs.schema import EnvConfig
+from deploy.messages import JointCommand, RobotState, StateFlag
+from deploy.mj_adapter import apply_command, command_from_mujoco, state_values
+from deploy.skill_host import ClampedSkill, SkillHost, skill_command
+from swbc.core import KeeperCommand, ShooterCommand, SkillController
+from swbc.factory import make_skills
+from swbc.scene import build_scene
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def test_applied_command_gives_the_pd_law_with_feed_forward():
+    model, scene = build_scene(EnvConfig())
+    data = mujoco.MjData(model)
+    h = scene.go2
+    data.qpos[h.qpos_adr[7:]] = (-0.1, 0.9, -1.8) * 4          # inside every range (ctrl is range-limited)
+    mujoco.mj_forward(model, data)
+    rng = np.random.default_rng(0)
+    data.qvel[h.dof_adr[6:]] = rng.normal(0, 0.5, 12)
+    n = 12
+    cmd = JointCommand(q=data.qpos[h.qpos_adr[7:]] + rng.normal(0, 0.02, n), dq=rng.normal(0, 0.3, n),
+                       kp=rng.uniform(10, 60, n), kd=rng.uniform(0.5, 3, n), tau=rng.normal(0, 2, n))
+    apply_command(model, data, h, cmd)
+    mujoco.mj_forward(model, data)
+    q, qd = data.qpos[h.qpos_adr[7:]], data.qvel[h.dof_adr[6:]]
+    expected = cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - qd) + cmd.tau
+    lim = model.actuator_forcerange[h.actuator_ids, 1]
+    np.testing.assert_allclose(data.actuator_force[h.actuator_ids], np.clip(expected, -lim, lim), rtol=1e-9, atol=1e-9)
+    back = command_from_mujoco(model, data, h, np.zeros(6))
+    np.testing.assert_allclose(back.kp, cmd.kp)
+    np.testing.assert_allclose(back.kd, cmd.kd)
+    np.testing.assert_allclose(back.tau, cmd.kd * cmd.dq + cmd.tau)    # today's layout folds dq into the bias
+
+
+class Spy(SkillController):
+    """Runs the robot-side SkillHost on the state the in-process skill sees, tick by tick."""
+
+    def __init__(self, inner: ClampedSkill, host: SkillHost, robot: str, scene) -> None:
+        self.inner, self.host, self.robot, self.scene = inner, host, robot, scene
+        self.handle = inner.handle
+        self.tick = 0
+        self.max_diff = 0.0
+
+    def reset(self, model, data, rng):
+        self.inner.reset(model, data, rng)
+        self.tick = 0
+
+    def set_command(self, command):
+        self.inner.set_command(command)
+        self.host.pending = command                     # what Runner.host.decide() leaves for the next tick
+
+    def act(self, model, data):
+        other = self.scene.go2 if self.robot == "g1" else self.scene.g1
+        state = RobotState(**state_values(model, data, self.handle, self.scene, other),
+                           flags=StateFlag.EPISODE_START if self.tick == 0 else StateFlag(0), episode=1)
+        remote, _ = self.host.tick(state)
+        self.inner.act(model, data)
+        local = self.inner.previous
+        self.max_diff = max(self.max_diff, float(np.max(np.abs(remote.values() - local.values()))))
+        self.tick += 1
+
+    def assist_wrench(self):
+        return self.inner.assist_wrench()
+
+    def get_state(self):
+        return self.inner.get_state()
+
+    def set_state(self, state):
+        self.inner.set_state(state)
+
+
+@pytest.mark.parametrize("robot", ["g1", "go2"])
+def test_skill_on_its_mirror_gives_the_same_commands_as_in_process(robot):
+    """The runner's skill sees only its own body and the ball, yet commands exactly what the in-process one does."""
+    env = EnvConfig()
+    _, scene = build_scene(env)
+    shooter, keeper = make_skills(env, scene)
+    host = SkillHost(robot, env)
+    spy = Spy(ClampedSkill(shooter if robot == "g1" else keeper, robot, env), host, robot, scene)
+    other = ClampedSkill(keeper if robot == "g1" else shooter, "go2" if robot == "g1" else "g1", env)
+    world = PenaltyEnv(env, spy if robot == "g1" else other, other if robot == "g1" else spy)
+    world.reset(seed=4)
+    for k in range(20):
+        aim = skill_command("g1", k % 2, env)
+        keep = KeeperCommand("cover", 0.85) if k > 8 else KeeperCommand("defer")
+        assert isinstance(aim, ShooterCommand)
+        world.step_commands(aim, keep)
+        if not world.agents:
+            break
+    assert spy.tick >= 50
+    assert spy.max_diff == 0.0
