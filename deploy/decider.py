@@ -24,7 +24,7 @@ import numpy as np
 
 from deploy.messages import Command
 from deploy.policy_runtime import MlpPolicy
-from deploy.safety import SafetyConfig, SafetyGate, check_frame
+from deploy.safety import FrameCheck, SafetyConfig, SafetyGate
 
 
 class HistoryWindow:
@@ -72,6 +72,7 @@ class Decider:
                  rng: np.random.Generator | None = None) -> None:
         self.policy = policy
         self.obs = policy.manifest.obs
+        self.check = FrameCheck(self.obs)
         self.gate = SafetyGate(policy.n_actions, safe_action=policy.manifest.safe_action, config=safety)
         self.window = HistoryWindow(policy.history_len, policy.frame_dim)
         self.greedy = greedy
@@ -93,7 +94,7 @@ class Decider:
             self.episode, self.last_stamp = episode, None
             self.gate.reset()
             self.window.clear()
-        reason = check_frame(values, self.obs)
+        reason = self.check(values)
         if reason is None and self.last_stamp is not None and not stamp > self.last_stamp:
             reason = "stale"
         if reason is None and not self.gate.frames.admit(stamp):

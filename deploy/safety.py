@@ -65,16 +65,28 @@ class SafetyConfig:
         return self.watchdog_periods * self.decision_period_s
 
 
+class FrameCheck:
+    """None if a frame is valid for ``obs``, else a short reason (``wrong_dim``, ``nan``, ``range``)."""
+
+    def __init__(self, obs: ObsLayout) -> None:
+        self.dim = obs.frame_dim
+        self.low = np.asarray(obs.low, dtype=np.float64)
+        self.high = np.asarray(obs.high, dtype=np.float64)
+
+    def __call__(self, values: np.ndarray) -> str | None:
+        v = np.asarray(values)
+        if v.shape != (self.dim,):
+            return "wrong_dim"
+        if not np.isfinite(v).all():
+            return "nan"
+        if (v < self.low).any() or (v > self.high).any():
+            return "range"
+        return None
+
+
 def check_frame(values: np.ndarray, obs: ObsLayout) -> str | None:
     """None if ``values`` is a valid frame for ``obs``, else a short reason (``wrong_dim``, ``nan``, ``range``)."""
-    v = np.asarray(values)
-    if v.shape != (obs.frame_dim,):
-        return "wrong_dim"
-    if not np.all(np.isfinite(v)):
-        return "nan"
-    if np.any(v < np.asarray(obs.low)) or np.any(v > np.asarray(obs.high)):
-        return "range"
-    return None
+    return FrameCheck(obs)(values)
 
 
 class FrameWatchdog:
@@ -205,5 +217,5 @@ class SafetyGate:
         return self.safe_command(flag)
 
 
-__all__ = ["ChangeRateLimiter", "FrameRateLimiter", "FrameWatchdog", "SafetyConfig", "SafetyGate", "check_frame",
+__all__ = ["ChangeRateLimiter", "FrameCheck", "FrameRateLimiter", "FrameWatchdog", "SafetyConfig", "SafetyGate", "check_frame",
            "validate_action"]
