@@ -106,7 +106,6 @@ def test_local_bridge_delivers_and_counts_rejections(pair):
 def test_replays_are_dropped_even_among_many_senders(pair):
     """Per (key, sender) sequence memory must hold at least SEQ_MEMORY senders (breakage: memory cut)."""
     rx, _ = pair
-    assert SEQ_MEMORY >= 64
     first = [encode(Kind.OBS, [float(i)], seq=i, stamp=0.0, sender=1) for i in (1, 2, 3)]
     for data in first:
         rx.deliver("penalty/go2/obs", Channel.OBS, data)
@@ -115,6 +114,7 @@ def test_replays_are_dropped_even_among_many_senders(pair):
     rx.deliver("penalty/go2/obs", Channel.OBS, first[1])  # sender 1's seq 2 again
     assert rx.rejected["stale"] == 1
     assert len(rx.poll("go2", Channel.OBS)) == 3 + SEQ_MEMORY - 1
+    assert SEQ_MEMORY >= 64
 
 
 def test_estop_latches_even_when_garbled_and_on_the_all_key():

@@ -64,7 +64,6 @@ def test_shipped_configs(path: Path):
 
 def test_estop_travels_at_real_time_priority_and_blocks(free_port):
     """The receiving side sees the e-stop's priority (breakage: e-stop at background priority)."""
-    assert QOS[Channel.ESTOP] == ("BLOCK", "REAL_TIME")
     port = free_port()
     listener = zenoh.open(build_config(ZenohOptions(listen=(f"tcp/127.0.0.1:{port}",))))
     got: list = []
@@ -83,6 +82,7 @@ def test_estop_travels_at_real_time_priority_and_blocks(free_port):
         assert prio["penalty/go2/estop"] == zenoh.Priority.REAL_TIME
         assert prio["penalty/go2/heartbeat"] != zenoh.Priority.REAL_TIME
         assert dict((k, c) for k, _, c in got)["penalty/go2/estop"] == zenoh.CongestionControl.BLOCK
+        assert QOS[Channel.ESTOP] == ("BLOCK", "REAL_TIME")
     finally:
         sub.undeclare()
         listener.close()
