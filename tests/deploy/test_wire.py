@@ -104,16 +104,17 @@ def test_local_bridge_delivers_and_counts_rejections(pair):
 
 
 def test_replays_are_dropped_even_among_many_senders(pair):
-    """Per (key, sender) sequence memory must hold at least SEQ_MEMORY senders (breakage: memory cut)."""
+    """The per (key, sender) sequence memory holds at least 64 senders (breakage: memory cut)."""
     rx, _ = pair
+    others = 63
     first = [encode(Kind.OBS, [float(i)], seq=i, stamp=0.0, sender=1) for i in (1, 2, 3)]
     for data in first:
         rx.deliver("penalty/go2/obs", Channel.OBS, data)
-    for sender in range(2, SEQ_MEMORY + 1):              # SEQ_MEMORY - 1 other senders, one message each
+    for sender in range(2, others + 2):                  # 63 other senders, one message each
         rx.deliver("penalty/go2/obs", Channel.OBS, encode(Kind.OBS, [0.0], seq=1, stamp=0.0, sender=sender))
     rx.deliver("penalty/go2/obs", Channel.OBS, first[1])  # sender 1's seq 2 again
     assert rx.rejected["stale"] == 1
-    assert len(rx.poll("go2", Channel.OBS)) == 3 + SEQ_MEMORY - 1
+    assert len(rx.poll("go2", Channel.OBS)) == 3 + others
     assert SEQ_MEMORY >= 64
 
 
