@@ -40,7 +40,6 @@ def test_starts_disarmed_in_damping(tmp_path):
 
 
 def test_damping_within_two_control_periods_of_the_last_fresh_command(tmp_path):
-    assert WATCHDOG_PERIODS == 2
     g = _guard(tmp_path)
     assert g.arm(0.0) is None
     t = 0.0
@@ -58,6 +57,7 @@ def test_damping_within_two_control_periods_of_the_last_fresh_command(tmp_path):
     assert g.arm(t + 2 * DT) is None
     g.offer(_cmd(g), t + 3 * DT)
     assert _out(g, t + 3 * DT).flags & StateFlag.ARMED
+    assert WATCHDOG_PERIODS == 2
 
 
 def test_a_frozen_repeating_command_does_not_feed_the_watchdog(tmp_path):

@@ -36,12 +36,11 @@ def test_frames_outside_their_column_ranges_are_refused(policy):
 
 
 def test_default_watchdog_is_two_decision_periods_of_robot_time():
-    cfg = SafetyConfig()
-    assert cfg.watchdog_s == pytest.approx(0.2)
     gate = SafetyGate(3, safe_action=0)
     gate.watchdog.feed(1.0)
     assert not gate.watchdog.expired(1.2)
     assert gate.watchdog.expired(1.2 + 1e-6)          # judged on robot time: no slack for arrival jitter
+    assert SafetyConfig().watchdog_s == pytest.approx(0.2)
     wd = FrameWatchdog(0.2)
     assert wd.expired(0.0) and wd.trips == 0           # nothing fed yet: expired, not a trip
     wd.feed(5.0)
