@@ -15,7 +15,9 @@ robot's store (``--bundle`` installs one first: refused unless newer), and then 
 * bundles pushed to ``penalty/<robot>/bundle`` are verified and installed (:mod:`deploy.bundle_topic`) and
   swapped in only at a safe state (the robot not armed, or no robot state for a second).
 
-Bad input is one line on stderr and exit 2. The runner stops on SIGINT/SIGTERM or ``--max-seconds``.
+Bad input is one line on stderr and exit 2. The runner stops on SIGINT/SIGTERM or ``--max-seconds``; the
+last thing it sends is the safe strategic command (defer / stand), and no joint command after it, so the
+robot's watchdog puts the robot in damping within two control periods.
 
 Calling loop (what :func:`main` does)::
 
