@@ -34,7 +34,8 @@ from actors import scoring
 from configs.schema import EnvConfig
 from swbc.core import KeeperCommand, ShooterCommand, SkillController, StateBlob
 from swbc.robots import g1, go2
-from swbc.scene import build_scene, place_robot
+from swbc.robots.common import envelope_limits
+from swbc.scene import build_scene, place_robot, shooter_start
 
 AGENTS = ("initiator", "responder")
 INIT_FRAME_DIM = 20
@@ -44,6 +45,8 @@ KEEPER_FALL_UP = 0.3         # base z-axis up-component below this: the keeper h
 # Step physics one by one while a sole centre is this close to the ball: contact needs ~0.2 m (ball radius +
 # half a foot) and a foot moves < 0.2 m in one 20 ms tick, so no contact can start inside a batched tick.
 FINE_WINDOW_M = 0.45
+# A motor is "at its envelope" when its torque is within this fraction of its peak of the envelope's bound.
+ENVELOPE_TOL = 0.02
 
 
 class EstimatorLike(Protocol):
@@ -89,8 +92,11 @@ class EpisodeState:
     launched: bool = False
     contact_speed: float = math.nan
     launch_speed: float = math.nan
+    launch_yaw: float = math.nan          # the ball's horizontal direction when the first contact ends (rad)
     keeper_fell: bool = False
-    max_torque_ratio: float = 0.0
+    max_speed_ratio: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
+    envelope_ticks: dict[str, int] = field(default_factory=lambda: {"g1": 0, "go2": 0})
+    ticks: int = 0
     assist_impulse: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
     assist_angular: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
     shooter_cmd: ShooterCommand = field(default_factory=lambda: ShooterCommand(0.0))
@@ -125,6 +131,7 @@ class EpisodeResult:
     crossing_z: float
     ball_speed: float
     contact_speed: float
+    launch_yaw: float                    # the ball's direction when the first contact ends (rad, about z)
     t_contact: float
     t_cross: float
     t_block: float
@@ -136,7 +143,10 @@ class EpisodeResult:
     assist_impulse_go2: float
     assist_angular_impulse_g1: float     # ∫ |assist torque| dt over the episode (N·m·s)
     assist_angular_impulse_go2: float
-    max_torque_ratio: float
+    max_speed_ratio_g1: float            # max |joint speed| / speed limit, sampled every control tick
+    max_speed_ratio_go2: float
+    envelope_share_g1: float             # share of control ticks with some motor at its torque–speed envelope
+    envelope_share_go2: float
 
 
 class PenaltyEnv(ParallelEnv):
@@ -177,8 +187,8 @@ class PenaltyEnv(ParallelEnv):
         self._ball_geom = self.scene.ball_geom
         self._touch_g1 = int(m.sensor_adr[m.sensor("ball_touch_g1").id])
         self._touch_go2 = int(m.sensor_adr[m.sensor("ball_touch_go2").id])
-        self._limits = np.concatenate([self.scene.g1.torque_limits, self.scene.go2.torque_limits])
-        self._acts = np.concatenate([self.scene.g1.actuator_ids, self.scene.go2.actuator_ids])
+        self._motors = {h.name: (h.actuator_ids, h.dof_adr[6:], h.torque_limits, h.velocity_limits)
+                        for h in (self.scene.g1, self.scene.go2)}
         self._weight = {"g1": self.scene.g1.total_mass * 9.81, "go2": self.scene.go2.total_mass * 9.81}
         self.rng = np.random.default_rng(0)
         self.state = EpisodeState()
@@ -200,7 +210,7 @@ class PenaltyEnv(ParallelEnv):
         sc = self.scene
         g1_jit = self.rng.normal(0.0, jit, 2 + len(g1.JOINTS)) * np.r_[1.0, 1.0, np.full(len(g1.JOINTS), 0.25)]
         go2_jit = self.rng.normal(0.0, jit, 2 + len(go2.JOINTS)) * np.r_[0.5, 0.5, np.full(len(go2.JOINTS), 0.25)]
-        place_robot(m, d, sc.g1, g1, *sc.g1_start, jitter=g1_jit)
+        place_robot(m, d, sc.g1, g1, *shooter_start(self.cfg.pitch, *self.rng.uniform(0.0, 1.0, 3)), jitter=g1_jit)
         place_robot(m, d, sc.go2, go2, *sc.go2_start, jitter=go2_jit)
         d.qpos[sc.ball_qpos:sc.ball_qpos + 7] = [0.0, 0.0, self.cfg.pitch.ball_radius, 1.0, 0.0, 0.0, 0.0]
         mujoco.mj_forward(m, d)
@@ -260,8 +270,7 @@ class PenaltyEnv(ParallelEnv):
     # ------------------------------------------------------------------ physics loop
     def _control_tick(self) -> None:
         m, d, st = self.model, self.data, self.state
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
+        mujoco.mj_forward(m, d)        # the skills read positions, velocities, inertia, bias forces, contacts
         self.shooter.act(m, d)
         self.keeper.act(m, d)
         dt_ctrl = self._substeps * m.opt.timestep
@@ -290,10 +299,21 @@ class PenaltyEnv(ParallelEnv):
             mujoco.mj_step(m, d, nstep=self._substeps)
             st.sim_steps += self._substeps
             self._check_crossing(t0, p0)
-        ratio = float(np.max(np.abs(d.actuator_force[self._acts]) / self._limits))
-        st.max_torque_ratio = max(st.max_torque_ratio, ratio)
+        self._motor_metrics()
         if not st.done:
             self._check_falls()
+
+    def _motor_metrics(self) -> None:
+        """Joint speeds against the limits, and whether any motor delivers the most its envelope allows."""
+        d, st = self.data, self.state
+        st.ticks += 1
+        for name, (acts, dofs, peak, w0) in self._motors.items():
+            speed = d.qvel[dofs]
+            st.max_speed_ratio[name] = max(st.max_speed_ratio[name], float(np.max(np.abs(speed) / w0)))
+            lo, hi = envelope_limits(peak, w0, speed)
+            tau = d.actuator_force[acts]
+            if np.any((tau >= hi - ENVELOPE_TOL * peak) | (tau <= lo + ENVELOPE_TOL * peak)):
+                st.envelope_ticks[name] += 1
 
     def _fine_window(self) -> bool:
         """Step physics one by one while a ball contact could start or end within this tick."""
@@ -344,6 +364,7 @@ class PenaltyEnv(ParallelEnv):
         v = d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3]
         speed = float(np.linalg.norm(v))
         st.contact_speed = speed
+        st.launch_yaw = math.atan2(float(v[1]), float(v[0]))
         if lc.mode == "scaled" and speed > 1e-9:
             d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3] = v * (lc.beta * lc.nominal_speed / speed)
             if lc.spin == "rolling":
@@ -476,11 +497,15 @@ class PenaltyEnv(ParallelEnv):
         cy, cz = st.crossing if st.crossing is not None else (math.nan, math.nan)
         return EpisodeResult(
             seed=st.seed, beta=self.cfg.launch.beta, outcome=st.outcome, side=st.side, crossing_y=cy,
-            crossing_z=cz, ball_speed=st.launch_speed, contact_speed=st.contact_speed, t_contact=st.t_contact,
+            crossing_z=cz, ball_speed=st.launch_speed, contact_speed=st.contact_speed, launch_yaw=st.launch_yaw,
+            t_contact=st.t_contact,
             t_cross=st.t_cross, t_block=st.t_block, sim_steps=st.sim_steps, decisions=st.decision,
             switches=st.switches, keeper_fell=st.keeper_fell, assist_impulse_g1=st.assist_impulse["g1"],
             assist_impulse_go2=st.assist_impulse["go2"], assist_angular_impulse_g1=st.assist_angular["g1"],
-            assist_angular_impulse_go2=st.assist_angular["go2"], max_torque_ratio=st.max_torque_ratio)
+            assist_angular_impulse_go2=st.assist_angular["go2"], max_speed_ratio_g1=st.max_speed_ratio["g1"],
+            max_speed_ratio_go2=st.max_speed_ratio["go2"],
+            envelope_share_g1=st.envelope_ticks["g1"] / max(st.ticks, 1),
+            envelope_share_go2=st.envelope_ticks["go2"] / max(st.ticks, 1))
 
     def launch_ball(self, velocity: np.ndarray) -> None:
         """Scripted launch (tests, calibration): give the ball ``velocity`` now and mark it launched."""
