@@ -40,7 +40,7 @@ NORM_MEAN = "obs_mean"
 NORM_VAR = "obs_var"
 #: Skill kinds a bundle may name: model-based skills built from the robot model alone. A ``policy`` skill
 #: needs its network file, which bundle format 2 does not carry.
-BUNDLE_SKILLS = ("hold", "reference", "quasistatic")
+BUNDLE_SKILLS = ("hold", "reference")
 
 _HEX64 = re.compile(r"[0-9a-f]{64}")
 _SIGNING_DOMAIN = b"penalty-league/bundle-signature/2\n"

@@ -11,7 +11,8 @@ Bundles: ``--initiator B --responder B --pubkey P``, or ``--demo-policies`` (unt
 policies exported and signed with a fresh key in the work folder: the transport, not the play, is
 what is tested). The printed line has ``outcome``, ``over_zenoh: true``, the match's and the reference's
 results and ``agreement`` (same outcome, side, decisions, actions; crossing and contact-time differences
-against the stated tolerance).
+against the stated tolerance), and ``plain_env_agreement``: the same policies in the training env itself
+(:func:`deploy.reference.plain_episode`), which differs by design (the robot side's mirror, clamps).
 
 Calling loop (also what the tests drive, to kill a runner mid-episode)::
 
@@ -229,6 +230,14 @@ def agreement(match: dict[str, Any], ref: dict[str, Any]) -> dict[str, Any]:
             "within_tolerance": bool(within and all(same.values()))}
 
 
+def agreement_summary(match: dict[str, Any], plain: dict[str, Any]) -> dict[str, Any]:
+    """How the deployed chain compares with the training env itself (different by design: mirror, clamps)."""
+    dy = None if _num(match.get("crossing_y")) is None or _num(plain.get("crossing_y")) is None \
+        else abs(float(match["crossing_y"]) - float(plain["crossing_y"]))
+    return {"same_outcome": match["outcome"] == plain["outcome"], "same_side": match["side"] == plain["side"],
+            "crossing_y_abs_diff": dy, "same_actions": match["actions"] == plain["actions"]}
+
+
 def demo_bundles(work: Path, seed: int) -> tuple[dict[str, Path], Path]:
     """Untrained random-weight policies for both roles in the default env, exported and signed here."""
     from deploy.export import export_bundle, read_pool_member
@@ -294,12 +303,17 @@ def _main(args: argparse.Namespace) -> int:
         except RuntimeError as exc:
             raise CliError(str(exc)) from None
         wall = time.monotonic() - t0
-        from deploy.reference import reference_episode
+        from deploy.reference import plain_episode, reference_episode
 
-        ref = reference_episode(m.verified, m.verified["go2"].manifest.env, args.seed)
+        env = m.verified["go2"].manifest.env
+        ref = reference_episode(m.verified, env, args.seed)
+        plain = plain_episode(m.verified, env, args.seed)
+    keys = ("outcome", "side", "crossing_y", "crossing_z", "t_contact", "decisions", "sim_steps")
     out = {"outcome": result["outcome"], "side": result["side"], "over_zenoh": True, "seed": args.seed,
            "tls": args.tls, "pace": args.pace, "policies": "random-untrained" if args.demo_policies else "bundles",
-           "match": result, "reference": ref, "agreement": agreement(result, ref), "wall_s": round(wall, 2)}
+           "match": result, "reference": ref, "agreement": agreement(result, ref),
+           "plain_env": {k: plain[k] for k in keys}, "plain_env_agreement": agreement_summary(result, plain),
+           "wall_s": round(wall, 2)}
     text = json.dumps(out, allow_nan=True).replace("NaN", "null")
     print(text if args.json else f"outcome {out['outcome']} side {out['side']} over Zenoh; "
           f"agreement with the in-process episode: {out['agreement']['within_tolerance']}")

@@ -1,23 +1,23 @@
 """The one place where deploy meets MuJoCo's actuators and state: skill output → JointCommand, JointCommand →
 actuators, world → RobotState, RobotState → a runner's mirror of its own body.
 
-Today's actuators are torque-limited position servos (``swbc.robots.common``): one ctrl entry per joint (the
-position setpoint), ``gainprm[0] = kp``, ``biasprm[:3] = [0, -kp, -kd]``, so ``force = kp (ctrl - q) - kd qdot``
-clamped to ``forcerange``. A per-joint command (q, dq, kp, kd, tau) maps onto that exactly:
-``ctrl = q``, ``gainprm[0] = kp``, ``biasprm = [kd dq + tau, -kp, -kd]`` gives
-``force = kp (q* - q) + kd (dq* - qdot) + tau``. When the body layer moves to MuJoCo's ``dcmotor`` with
-``input="pos vel ff"`` (three ctrl entries per actuator at ``actuator_ctrladr``, gains in the actuator,
-a torque–speed envelope), :func:`command_from_mujoco` and :func:`apply_command` are what change: nothing
-else in deploy reads or writes actuators.
+The actuators are DC motors (``swbc.robots.common.add_motor``: MuJoCo's ``dcmotor`` with inputs
+``pos vel ff`` and an on-board PD controller). Each has three ctrl entries at ``actuator_ctrladr``
+(position setpoint, velocity setpoint, feed-forward torque; :meth:`swbc.core.RobotHandle.write_command`)
+and its gains in the controller parameters, ``gainprm[KP_PRM]`` = kp and ``gainprm[KD_PRM]`` = kd, so the
+motor asks for ``kp (q* - q) + kd (dq* - qdot) + tau`` within its torque–speed envelope. That is Unitree's
+LowCmd per motor (q, dq, kp, kd, tau): :func:`command_from_mujoco` reads a skill's output as one, and
+:func:`apply_command` drives a simulated robot's motors with one (setting the gains it carries, as the
+real motor driver takes them with every command). Nothing else in deploy reads or writes actuators.
 
 Calling loop (runner side: the skill acts on a mirror; robot side: the sim applies what arrives)::
 
-    load_state(model, data, handle, scene, state)           # runner: own body and ball from RobotState
+    load_state(model, data, handle, scene, ...)             # runner: own body and ball from RobotState
     skill.act(model, data)
     command = command_from_mujoco(model, data, handle, skill.assist_wrench())
     ...
     apply_command(model, data, handle, command)             # sim: the body's motors
-    state = state_values(model, data, handle, scene, other) # sim: what the robot reports
+    fields = state_values(model, data, handle, scene, other)
 """
 
 from __future__ import annotations
@@ -29,26 +29,27 @@ from deploy.messages import JointCommand
 from swbc.core import RobotHandle
 from swbc.scene import SceneInfo
 
+#: Where a ``dcmotor`` actuator keeps its PD gains in ``model.actuator_gainprm`` (MuJoCo 4: the controller
+#: parameters ``kp, ki, kd, …`` start at index 4).
+KP_PRM, KD_PRM = 4, 6
+
 
 def command_from_mujoco(model: mujoco.MjModel, data: mujoco.MjData, handle: RobotHandle,
                         assist: np.ndarray) -> JointCommand:
-    """The joint command a skill has just written into ``data`` for ``handle``'s actuators."""
+    """The joint command a skill has just written into ``data`` for ``handle``'s motors."""
     ids = handle.actuator_ids
-    kp = model.actuator_gainprm[ids, 0].copy()
-    kd = -model.actuator_biasprm[ids, 2]
-    ff = model.actuator_biasprm[ids, 0]
-    return JointCommand(q=data.ctrl[ids].copy(), dq=np.zeros(len(ids)), kp=kp, kd=kd.copy(), tau=ff.copy(),
+    q, dq, tau = handle.read_command(data)
+    return JointCommand(q=q, dq=dq, kp=model.actuator_gainprm[ids, KP_PRM].copy(),
+                        kd=model.actuator_gainprm[ids, KD_PRM].copy(), tau=tau,
                         assist=np.asarray(assist, dtype=float).copy())
 
 
 def apply_command(model: mujoco.MjModel, data: mujoco.MjData, handle: RobotHandle, command: JointCommand) -> None:
-    """Drive ``handle``'s actuators with ``command`` (and its assist wrench on the floating base)."""
+    """Drive ``handle``'s motors with ``command`` (gains included) and its assist wrench on the floating base."""
     ids = handle.actuator_ids
-    model.actuator_gainprm[ids, 0] = command.kp
-    model.actuator_biasprm[ids, 0] = command.kd * command.dq + command.tau
-    model.actuator_biasprm[ids, 1] = -command.kp
-    model.actuator_biasprm[ids, 2] = -command.kd
-    data.ctrl[ids] = command.q
+    model.actuator_gainprm[ids, KP_PRM] = command.kp
+    model.actuator_gainprm[ids, KD_PRM] = command.kd
+    handle.write_command(data, command.q, command.dq, command.tau)
     data.xfrc_applied[handle.root_body] = command.assist
 
 
@@ -68,15 +69,15 @@ def state_values(model: mujoco.MjModel, data: mujoco.MjData, handle: RobotHandle
 def load_state(model: mujoco.MjModel, data: mujoco.MjData, handle: RobotHandle, scene: SceneInfo,
                base_qpos: np.ndarray, q: np.ndarray, base_qvel: np.ndarray, dq: np.ndarray,
                ball_qpos: np.ndarray, ball_qvel: np.ndarray) -> None:
-    """Put a reported state into a mirror ``data`` and update what a skill reads (kinematics, CoM)."""
+    """Put a reported state into a mirror ``data`` and compute from it everything a skill may read: a full
+    forward pass (kinematics, mass matrix, bias forces, velocities, contacts of the reported pose)."""
     data.qpos[handle.qpos_adr[:7]] = base_qpos
     data.qpos[handle.qpos_adr[7:]] = q
     data.qvel[handle.dof_adr[:6]] = base_qvel
     data.qvel[handle.dof_adr[6:]] = dq
     data.qpos[scene.ball_qpos:scene.ball_qpos + 7] = ball_qpos
     data.qvel[scene.ball_dof:scene.ball_dof + 6] = ball_qvel
-    mujoco.mj_kinematics(model, data)
-    mujoco.mj_comPos(model, data)
+    mujoco.mj_forward(model, data)
 
 
-__all__ = ["apply_command", "command_from_mujoco", "load_state", "state_values"]
+__all__ = ["KD_PRM", "KP_PRM", "apply_command", "command_from_mujoco", "load_state", "state_values"]

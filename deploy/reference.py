@@ -2,10 +2,14 @@
 
 Both robots' policies decide through the same :class:`~deploy.decider.Decider` (history window, frame checks,
 safety gate, rate limits) on the same frames the sim world publishes (the last row of each env history,
-stamped with the simulation time), and both skills act through :class:`~deploy.skill_host.ClampedSkill`
-(adapter → clamps → actuators) inside :class:`actors.env.PenaltyEnv`. The match over Zenoh
+stamped with the simulation time), and both skills run on a :class:`~deploy.skill_host.SkillHost` mirror fed
+with the world's state, their clamped commands applied through the one adapter
+(:class:`~deploy.skill_host.MirrorBody`), inside :class:`actors.env.PenaltyEnv`. The match over Zenoh
 (:mod:`deploy.match`) is compared with this episode of the same seed: what differs is only the transport
-(and, in the match, the runner's mirror of its body and any tick whose answer came late).
+(and any tick whose answer came late).
+
+:func:`plain_episode` is the training env itself with the same policies deciding in-process (skills acting on
+the world's data, no mirror, no clamps): how far the deployed chain is from what the policies were trained in.
 
 Calling loop::
 
@@ -23,17 +27,13 @@ from deploy.decider import Decider
 from deploy.policy_runtime import policy_from_bundle
 from deploy.safety import SafetyConfig
 from deploy.sim import ROLE_OF
-from deploy.skill_host import ClampedSkill, skill_command
+from deploy.skill_host import MirrorBody, SkillHost, skill_command
 from deploy.verify import Bundle
-from swbc.factory import make_skills
 from swbc.scene import build_scene
 
 
-def reference_episode(bundles: dict[str, Bundle], env: EnvConfig, seed: int) -> dict[str, Any]:
-    """One episode of both bundles' policies and skills in-process (see the module docstring)."""
-    _, scene = build_scene(env)
-    shooter, keeper = make_skills(env, scene)
-    world = PenaltyEnv(env, ClampedSkill(shooter, "g1", env), ClampedSkill(keeper, "go2", env))
+def _play(world: PenaltyEnv, bundles: dict[str, Bundle], env: EnvConfig, seed: int,
+          hosts: dict[str, SkillHost] | None) -> dict[str, Any]:
     safety = SafetyConfig(decision_period_s=1.0 / env.timing.decision_hz)
     deciders = {r: Decider(policy_from_bundle(b), safety) for r, b in bundles.items()}
     obs, _ = world.reset(seed=seed)
@@ -46,11 +46,27 @@ def reference_episode(bundles: dict[str, Bundle], env: EnvConfig, seed: int) -> 
             if decision is not None:
                 actions[robot].append(decision.command.action)
                 commands[robot] = skill_command(robot, decision.command.action, env)
+                if hosts is not None:
+                    hosts[robot].decide(decision.command.action)
         obs, *_ = world.step_commands(commands["g1"], commands["go2"])
     result = dataclasses.asdict(world.result())
     result["actions"] = actions
-    result["clamped"] = {"g1": world.shooter.clamped, "go2": world.keeper.clamped}  # type: ignore[attr-defined]
+    if hosts is not None:
+        result["clamped"] = {r: h.clamped for r, h in hosts.items()}
     return result
 
 
-__all__ = ["reference_episode"]
+def reference_episode(bundles: dict[str, Bundle], env: EnvConfig, seed: int) -> dict[str, Any]:
+    """One episode of both bundles' policies and skills through the deploy chain in-process."""
+    _, scene = build_scene(env)
+    hosts = {r: SkillHost(r, env) for r in ("g1", "go2")}
+    world = PenaltyEnv(env, MirrorBody(hosts["g1"], scene), MirrorBody(hosts["go2"], scene))
+    return _play(world, bundles, env, seed, hosts)
+
+
+def plain_episode(bundles: dict[str, Bundle], env: EnvConfig, seed: int) -> dict[str, Any]:
+    """The same policies in the training env itself (skills on the world's data, no mirror, no clamps)."""
+    return _play(PenaltyEnv(env), bundles, env, seed, None)
+
+
+__all__ = ["plain_episode", "reference_episode"]

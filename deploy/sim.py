@@ -9,7 +9,7 @@ with the result (:func:`deploy.mj_adapter.apply_command`). Each decision it publ
 observation frame (``penalty/<robot>/obs``, the last row of the env's history: the initiator's frames carry
 its delay ℓ) and takes the strategic command that answers it (``penalty/<robot>/cmd``) for the env's
 bookkeeping (observations, switch counts, logs). A robot that is not served is run by its own skill in the
-world (through the same clamps), with a fixed command.
+world through the same mirror and clamps (:class:`~deploy.skill_host.MirrorBody`), with a fixed command.
 
 Pacing: ``pace`` wall seconds per simulated second (1: real time; 0: lockstep, each tick waits for its
 answers up to ``answer_timeout_s``). Robot time is the simulation time, so the watchdog and every
@@ -37,9 +37,8 @@ from deploy.endpoint import RobotEndpoint
 from deploy.guard import GuardOutput
 from deploy.messages import Channel, RobotState, StateFlag, Status
 from deploy.mj_adapter import apply_command, state_values
-from deploy.skill_host import ClampedSkill, initial_command, skill_command
+from deploy.skill_host import MirrorBody, SkillHost, skill_command
 from swbc.core import RobotHandle, SkillController, StateBlob
-from swbc.factory import make_skills
 
 ROLE_OF = {"g1": "initiator", "go2": "responder"}
 
@@ -61,7 +60,7 @@ class SimBody(SkillController):
     """The world's driver of one robot's motors (in place of its skill in the env; see the module docstring)."""
 
     def __init__(self, world: SimWorld, robot: str, handle: RobotHandle, endpoint: RobotEndpoint | None,
-                 local: ClampedSkill | None) -> None:
+                 local: MirrorBody | None) -> None:
         self.world, self.robot, self.handle = world, robot, handle
         self.endpoint, self.local = endpoint, local
         self.record = BodyRecord()
@@ -72,7 +71,6 @@ class SimBody(SkillController):
         self.record = BodyRecord()
         if self.local is not None:
             self.local.reset(model, data, rng)
-            self.local.set_command(initial_command(self.robot))
 
     def set_command(self, command: Any) -> None:
         if self.local is not None:
@@ -150,11 +148,10 @@ class SimWorld:
         from swbc.scene import build_scene
 
         _, scene = build_scene(env)
-        shooter_skill, keeper_skill = make_skills(env, scene)
         bodies = []
-        for robot, handle, skill in (("g1", scene.g1, shooter_skill), ("go2", scene.go2, keeper_skill)):
+        for robot, handle in (("g1", scene.g1), ("go2", scene.go2)):
             ep = self.endpoints.get(robot)
-            local = None if ep is not None else ClampedSkill(skill, robot, env)
+            local = None if ep is not None else MirrorBody(SkillHost(robot, env), scene, local_command=True)
             bodies.append(SimBody(self, robot, handle, ep, local))
         return bodies[0], bodies[1]
 

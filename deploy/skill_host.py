@@ -3,12 +3,14 @@
 :class:`SkillHost` builds the scene of the bundle's env config, takes this robot's skill from
 :func:`swbc.factory.make_skills` (only the :class:`~swbc.core.SkillController` interface is used), and per
 robot state: loads the state into its mirror (:func:`deploy.mj_adapter.load_state`), applies the pending
-strategic command, lets the skill act, reads its output (:func:`deploy.mj_adapter.command_from_mujoco`) and
+strategic command, lets the skill act (it sees its own body and the ball as reported, with the mirror's
+forward pass: mass matrix, bias forces, contacts of that pose), reads its output
+(:func:`deploy.mj_adapter.command_from_mujoco`) and
 clamps it (:func:`deploy.joints.clamp_command`). A new episode (a state flagged ``EPISODE_START``) resets
 the skill from the reported pose, as :class:`actors.env.PenaltyEnv` does after placing the robots.
 
-:class:`ClampedSkill` is the same chain without the transport (skill → adapter → clamps → actuators),
-for the in-process reference episode that the match over Zenoh is compared with.
+:class:`MirrorBody` is the same chain without the transport (world state → mirror → skill → adapter →
+clamps → actuators), for the in-process reference episode that the match over Zenoh is compared with.
 
 Calling loop (inside :class:`deploy.runner.Runner`)::
 
@@ -27,10 +29,10 @@ import numpy as np
 from configs.schema import EnvConfig
 from deploy.joints import JointFacts, clamp_command
 from deploy.messages import STAND, JointCommand, RobotState, StateFlag
-from deploy.mj_adapter import apply_command, command_from_mujoco, load_state
+from deploy.mj_adapter import apply_command, command_from_mujoco, load_state, state_values
 from swbc.core import KeeperCommand, RobotHandle, ShooterCommand, SkillController, StateBlob
 from swbc.factory import make_skills
-from swbc.scene import build_scene
+from swbc.scene import SceneInfo, build_scene
 
 SkillCommand = ShooterCommand | KeeperCommand
 
@@ -81,6 +83,7 @@ class SkillHost:
         self.stand_requested = False
         self.previous: JointCommand | None = None
         self.ticks = 0
+        self.clamped = 0
 
     def decide(self, action: int) -> None:
         """The strategic decision for the next tick (applied once, before the skill acts)."""
@@ -110,45 +113,50 @@ class SkillHost:
         command, changed = clamp_command(self.facts, raw, previous=self.previous, measured=state.q, dt=self.dt)
         self.previous = command
         self.ticks += 1
+        self.clamped += changed
         return command, changed
 
 
-class ClampedSkill(SkillController):
-    """A skill whose output passes the deploy chain (adapter → clamps → actuators) inside one process."""
+class MirrorBody(SkillController):
+    """A robot in an in-process world driven the robot-side way: its state goes to a :class:`SkillHost`
+    (which acts on its own mirror), and the clamped command comes back through the adapter. The same
+    chain as runner + robot process without the transport: the in-process reference of a match, and the
+    sim's unserved robots."""
 
-    def __init__(self, skill: SkillController, robot: str, env: EnvConfig) -> None:
-        self.skill = skill
-        self.handle = skill.handle
-        self.facts = robot_facts(robot, env, skill.handle)
-        self.dt = 1.0 / env.timing.control_hz
-        self.previous: JointCommand | None = None
-        self.clamped = 0
+    def __init__(self, host: SkillHost, scene: SceneInfo, local_command: bool = False) -> None:
+        self.host = host
+        self.handle = host.handle
+        self.scene = scene
+        self.other = scene.go2 if host.robot == "g1" else scene.g1
+        self.local_command = local_command
+        self.episode = 0
+        self.tick = 0
+        self.last: JointCommand | None = None
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
-        self.previous = None
-        self.skill.reset(model, data, rng)
+        self.episode += 1
+        self.tick = 0
 
     def set_command(self, command: SkillCommand) -> None:
-        self.skill.set_command(command)
+        if self.local_command:                  # the env's command is this robot's (a scripted robot)
+            self.host.pending = command
 
     def act(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        measured = data.qpos[self.handle.qpos_adr[7:]].copy()
-        self.skill.act(model, data)
-        raw = command_from_mujoco(model, data, self.handle, self.skill.assist_wrench())
-        command, changed = clamp_command(self.facts, raw, previous=self.previous, measured=measured, dt=self.dt)
-        self.previous, self.clamped = command, self.clamped + changed
-        apply_command(model, data, self.handle, command)
+        flags = StateFlag.ARMED | (StateFlag.EPISODE_START if self.tick == 0 else StateFlag(0))
+        state = RobotState(**state_values(model, data, self.handle, self.scene, self.other), flags=flags,
+                           stamp=float(data.time), seq=self.tick + 1, episode=self.episode)
+        self.last, _ = self.host.tick(state)
+        apply_command(model, data, self.handle, self.last)
+        self.tick += 1
 
     def assist_wrench(self) -> np.ndarray:
-        return np.asarray(self.previous.assist if self.previous is not None else np.zeros(6))
+        return np.zeros(6) if self.last is None else np.asarray(self.last.assist)
 
     def get_state(self) -> StateBlob:
-        return {"skill": self.skill.get_state(), "previous": None if self.previous is None else self.previous.values()}
+        raise NotImplementedError("a mirrored robot is not snapshotted")
 
     def set_state(self, state: StateBlob) -> None:
-        self.skill.set_state(state["skill"])
-        prev = state["previous"]
-        self.previous = None if prev is None else JointCommand.from_values(np.asarray(prev), self.facts.num_joints)
+        raise NotImplementedError("a mirrored robot is not restored")
 
 
-__all__ = ["ClampedSkill", "SkillHost", "initial_command", "robot_facts", "skill_command"]
+__all__ = ["MirrorBody", "SkillHost", "initial_command", "robot_facts", "skill_command"]

@@ -8,6 +8,7 @@ import pytest
 from configs.schema import EnvConfig
 from deploy.joints import GAIN_MARGIN, JointFacts, clamp_command
 from deploy.messages import JointCommand
+from deploy.mj_adapter import KD_PRM, KP_PRM
 from swbc.scene import build_scene
 
 pytestmark = pytest.mark.timeout(120)
@@ -27,11 +28,13 @@ def test_facts_match_the_compiled_model(scene, robot):
     joint_names = [model.joint(int(j)).name for j in handle.joint_ids]
     act_joint = [model.joint(int(model.actuator_trnid[a, 0])).name for a in handle.actuator_ids]
     assert list(f.names) == joint_names == act_joint
+    assert list(handle.ctrl_adr) == [int(model.actuator_ctrladr[a]) for a in handle.actuator_ids]
     np.testing.assert_allclose(f.lower, model.jnt_range[handle.joint_ids, 0])
     np.testing.assert_allclose(f.upper, model.jnt_range[handle.joint_ids, 1])
     np.testing.assert_allclose(f.torque, model.actuator_forcerange[handle.actuator_ids, 1])
-    np.testing.assert_allclose(f.kp, model.actuator_gainprm[handle.actuator_ids, 0])
-    np.testing.assert_allclose(f.kd, -model.actuator_biasprm[handle.actuator_ids, 2])
+    np.testing.assert_allclose(f.kp, model.actuator_gainprm[handle.actuator_ids, KP_PRM])
+    np.testing.assert_allclose(f.kd, model.actuator_gainprm[handle.actuator_ids, KD_PRM])
+    np.testing.assert_allclose(f.velocity, handle.velocity_limits)       # the motors' no-load speeds
     assert np.all(f.velocity > 0) and np.all(f.lower < f.upper)
 
 

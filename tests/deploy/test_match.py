@@ -1,6 +1,11 @@
 """Whole penalties over Zenoh between the sim robot process and two runner processes, on loopback:
 agreement with the in-process episode, the same under mutual TLS and access control, and a runner killed
-mid-episode leaving its robot in damping within two control periods."""
+mid-episode leaving its robot in damping within two control periods.
+
+The paced runs use half real time (``pace 2``: 40 ms of wall clock per 20 ms control tick): on the shared
+2-core test machine the G1's QP skill tick has a p99 of several ms and a tail near 20 ms, and a real-time
+world would count those ticks late. Watchdog and staleness run on robot time, so the 2-period bound is
+the same claim at any pace."""
 
 from __future__ import annotations
 
@@ -39,7 +44,7 @@ def test_match_over_zenoh_equals_the_in_process_episode():
 
 def test_match_with_mutual_tls_and_access_control():
     """The shipped ACLs allow exactly the flows a match needs (the positive side of the security tests)."""
-    out = _match_cli("--seed", "5", "--tls", "--pace", "1")
+    out = _match_cli("--seed", "5", "--tls", "--pace", "2")
     assert out["tls"] is True and out["over_zenoh"] is True
     assert out["match"]["bodies"]["go2"]["damping_ticks"] == 0
     assert out["agreement"]["same"]["outcome"]
@@ -47,10 +52,10 @@ def test_match_with_mutual_tls_and_access_control():
 
 def test_sigkill_runner_mid_episode_damps_its_robot_within_two_control_periods(tmp_path):
     bundles, pub = demo_bundles(tmp_path / "demo", seed=11)
-    with Match(tmp_path / "work", bundles, pub, seed=11, pace=1.0) as m:
+    with Match(tmp_path / "work", bundles, pub, seed=11, pace=2.0) as m:
         m.start()
         m.arm()
-        time.sleep(1.0)                                   # the episode runs in real time: about 1 s in
+        time.sleep(2.0)                                   # half real time: about 1 s of robot time in
         m.procs["runner-go2"].popen.send_signal(signal.SIGKILL)
         result = m.result(120.0)
     go2, g1 = result["bodies"]["go2"], result["bodies"]["g1"]

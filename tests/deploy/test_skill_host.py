@@ -8,9 +8,10 @@ import pytest
 
 from actors.env import PenaltyEnv
 from configs.schema import EnvConfig
+from deploy.joints import clamp_command
 from deploy.messages import JointCommand, RobotState, StateFlag
 from deploy.mj_adapter import apply_command, command_from_mujoco, state_values
-from deploy.skill_host import ClampedSkill, SkillHost, skill_command
+from deploy.skill_host import MirrorBody, SkillHost, skill_command
 from swbc.core import KeeperCommand, ShooterCommand, SkillController
 from swbc.factory import make_skills
 from swbc.scene import build_scene
@@ -19,10 +20,11 @@ pytestmark = pytest.mark.timeout(300)
 
 
 def test_applied_command_gives_the_pd_law_with_feed_forward():
+    """Small errors and speeds: inside the motors' torque–speed envelope the delivered torque is the PD law."""
     model, scene = build_scene(EnvConfig())
     data = mujoco.MjData(model)
     h = scene.go2
-    data.qpos[h.qpos_adr[7:]] = (-0.1, 0.9, -1.8) * 4          # inside every range (ctrl is range-limited)
+    data.qpos[h.qpos_adr[7:]] = (-0.1, 0.9, -1.8) * 4          # a standing pose
     mujoco.mj_forward(model, data)
     rng = np.random.default_rng(0)
     data.qvel[h.dof_adr[6:]] = rng.normal(0, 0.5, 12)
@@ -36,26 +38,28 @@ def test_applied_command_gives_the_pd_law_with_feed_forward():
     lim = model.actuator_forcerange[h.actuator_ids, 1]
     np.testing.assert_allclose(data.actuator_force[h.actuator_ids], np.clip(expected, -lim, lim), rtol=1e-9, atol=1e-9)
     back = command_from_mujoco(model, data, h, np.zeros(6))
-    np.testing.assert_allclose(back.kp, cmd.kp)
-    np.testing.assert_allclose(back.kd, cmd.kd)
-    np.testing.assert_allclose(back.tau, cmd.kd * cmd.dq + cmd.tau)    # today's layout folds dq into the bias
+    for name in ("q", "dq", "kp", "kd", "tau"):                 # read back through the same one adapter
+        np.testing.assert_array_equal(getattr(back, name), getattr(cmd, name))
 
 
 class Spy(SkillController):
-    """Runs the robot-side SkillHost on the state the in-process skill sees, tick by tick."""
+    """The in-process skill on the world's data (after a forward pass of the current state: the information
+    a robot's state gives), run beside the robot-side SkillHost fed only that robot's reported state."""
 
-    def __init__(self, inner: ClampedSkill, host: SkillHost, robot: str, scene) -> None:
-        self.inner, self.host, self.robot, self.scene = inner, host, robot, scene
-        self.handle = inner.handle
+    def __init__(self, skill: SkillController, host: SkillHost, robot: str, scene) -> None:
+        self.skill, self.host, self.robot, self.scene = skill, host, robot, scene
+        self.handle = skill.handle
+        self.facts = host.facts
         self.tick = 0
+        self.previous: JointCommand | None = None
         self.max_diff = 0.0
 
     def reset(self, model, data, rng):
-        self.inner.reset(model, data, rng)
-        self.tick = 0
+        self.skill.reset(model, data, rng)
+        self.tick, self.previous = 0, None
 
     def set_command(self, command):
-        self.inner.set_command(command)
+        self.skill.set_command(command)
         self.host.pending = command                     # what Runner.host.decide() leaves for the next tick
 
     def act(self, model, data):
@@ -63,30 +67,35 @@ class Spy(SkillController):
         state = RobotState(**state_values(model, data, self.handle, self.scene, other),
                            flags=StateFlag.EPISODE_START if self.tick == 0 else StateFlag(0), episode=1)
         remote, _ = self.host.tick(state)
-        self.inner.act(model, data)
-        local = self.inner.previous
+        mujoco.mj_forward(model, data)
+        self.skill.act(model, data)
+        raw = command_from_mujoco(model, data, self.handle, self.skill.assist_wrench())
+        local, _ = clamp_command(self.facts, raw, previous=self.previous, measured=state.q, dt=self.host.dt)
+        self.previous = local
+        apply_command(model, data, self.handle, local)
         self.max_diff = max(self.max_diff, float(np.max(np.abs(remote.values() - local.values()))))
         self.tick += 1
 
     def assist_wrench(self):
-        return self.inner.assist_wrench()
+        return self.skill.assist_wrench()
 
     def get_state(self):
-        return self.inner.get_state()
+        return self.skill.get_state()
 
     def set_state(self, state):
-        self.inner.set_state(state)
+        self.skill.set_state(state)
 
 
 @pytest.mark.parametrize("robot", ["g1", "go2"])
 def test_skill_on_its_mirror_gives_the_same_commands_as_in_process(robot):
-    """The runner's skill sees only its own body and the ball, yet commands exactly what the in-process one does."""
+    """The runner's skill sees only its own body and the ball, yet commands exactly what the skill does on
+    the whole world's data."""
     env = EnvConfig()
     _, scene = build_scene(env)
     shooter, keeper = make_skills(env, scene)
-    host = SkillHost(robot, env)
-    spy = Spy(ClampedSkill(shooter if robot == "g1" else keeper, robot, env), host, robot, scene)
-    other = ClampedSkill(keeper if robot == "g1" else shooter, "go2" if robot == "g1" else "g1", env)
+    spy = Spy(shooter if robot == "g1" else keeper, SkillHost(robot, env), robot, scene)
+    other_robot = "go2" if robot == "g1" else "g1"
+    other = MirrorBody(SkillHost(other_robot, env), scene, local_command=True)
     world = PenaltyEnv(env, spy if robot == "g1" else other, other if robot == "g1" else spy)
     world.reset(seed=4)
     for k in range(20):

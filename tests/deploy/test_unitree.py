@@ -15,6 +15,7 @@ import pytest
 from configs.schema import EnvConfig
 from deploy.joints import JointFacts
 from deploy.messages import JointCommand
+from deploy.mj_adapter import KD_PRM, KP_PRM
 from deploy.unitree import GO2_SERVO_MODE, MOTOR_SLOTS, fill_low_cmd, read_low_state
 from swbc.scene import build_scene
 
@@ -45,8 +46,8 @@ def test_low_cmd_motor_k_drives_the_models_joint(robot):
         j = joint_names.index(name)
         m = low.motor_cmd[k]
         assert (m.q, m.dq, m.tau) == (pytest.approx(0.01 * j), pytest.approx(0.1 * j), pytest.approx(0.5 * j))
-        assert m.kp == pytest.approx(model.actuator_gainprm[handle.actuator_ids[j], 0])
-        assert m.kd == pytest.approx(-model.actuator_biasprm[handle.actuator_ids[j], 2])
+        assert m.kp == pytest.approx(model.actuator_gainprm[handle.actuator_ids[j], KP_PRM])
+        assert m.kd == pytest.approx(model.actuator_gainprm[handle.actuator_ids[j], KD_PRM])
         assert m.mode == (GO2_SERVO_MODE if robot == "go2" else 1)
     assert all(m.mode == 0 for m in low.motor_cmd[n:])      # unused slots untouched
 
