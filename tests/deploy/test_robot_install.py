@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import tomllib
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -56,15 +57,50 @@ tx = LocalBridge(bus)
 tx.subscribe("go2", Channel.CMD)
 tx.send("go2", Channel.OBS, np.zeros(runner.policy.frame_dim), stamp=0.0, episode=1)
 assert len(tx.poll("go2", Channel.CMD)) == 1
+from deploy.zenoh_config import ZenohOptions, build_config
+build_config(ZenohOptions())                      # the real transport's config (imports zenoh)
 loaded = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
 print("loaded:", loaded)
+own = {"deploy", "common", "configs", "swbc", "actors", "league", "learners", "analysis"}
+def installed_package(name):
+    f = getattr(sys.modules.get(name), "__file__", None) or ""
+    return "site-packages" in f or "dist-packages" in f
+third = sorted({m.split(".")[0] for m in sys.modules} - set(sys.stdlib_module_names) - own)
+print("third-party:", ",".join(m for m in third if m.isidentifier() and not m.startswith("_") and installed_package(m)))
 sys.exit(1 if loaded else 0)
 """
 
 
+def _closure(requirements: list[str]) -> set[str]:
+    """Installed distributions reachable from ``requirements`` (extras-only requirements skipped)."""
+    seen: set[str] = set()
+    todo = [_name(r) for r in requirements]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        try:
+            reqs = metadata.requires(name) or []
+        except metadata.PackageNotFoundError:
+            continue
+        todo += [_name(r) for r in reqs if "extra ==" not in r]
+    return seen
+
+
 def test_robot_side_runs_with_the_training_stack_blocked(make_bundle, keys, tmp_path):
+    """Also: every third-party module the robot side loads comes from a distribution that ``[deploy]``
+    installs (directly or as a dependency), so a fresh ``pip install .[deploy]`` has it."""
     proc = subprocess.run([sys.executable, "-c", ROBOT_SIDE, ",".join(TRAINING_ONLY), str(make_bundle()),
                            str(keys.public), str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=240,
                           env={**os.environ, "PYTHONPATH": str(REPO)})
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "loaded: []" in proc.stdout
+    line = next(x for x in proc.stdout.splitlines() if x.startswith("third-party:"))
+    modules = [m.strip() for m in line.split(":", 1)[1].split(",") if m.strip()]
+    assert {"numpy", "mujoco", "zenoh", "cryptography"} <= set(modules)
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    installed = _closure(project["dependencies"] + project["optional-dependencies"]["deploy"])
+    dists = metadata.packages_distributions()
+    missing = {m: dists.get(m) for m in modules if m and not any(_name(d) in installed for d in dists.get(m, []))}
+    assert not missing, f"robot-side imports not installed by [deploy]: {missing}"
