@@ -53,11 +53,9 @@ class SkillsConfig:
         "reference", "Go2 skill: hold (PD stand), reference (model-based SavingSWBC) or policy (PolicySWBC)")
     shooter_policy: str = _f("", "manifest path of a frozen shooter network (skills.shooter: policy)")
     keeper_policy: str = _f("", "manifest path of a frozen keeper network (skills.keeper: policy)")
-    max_assist_fraction: float = _f(0.3, "bound on any balance-assist wrench, as a fraction of body weight")
     start_jitter: float = _f(0.02, "std of the start-pose jitter (m and rad) applied at reset")
 
     def __post_init__(self) -> None:
-        check(0.0 <= self.max_assist_fraction <= 0.3, "max_assist_fraction", "must be in [0, 0.3]")
         check(0.0 <= self.start_jitter <= 0.2, "start_jitter", "must be in [0, 0.2]")
         if self.shooter == "policy":
             check(bool(self.shooter_policy), "shooter_policy", "required when shooter is 'policy'")
@@ -122,7 +120,7 @@ class TimingConfig:
     physics_dt: float = _f(0.002, "physics timestep (s); 500 Hz by default")
     control_hz: float = _f(50.0, "S-WBC rate (Hz)")
     decision_hz: float = _f(10.0, "strategic decision rate (Hz)")
-    max_episode_s: float = _f(5.5, "episode time limit (s) before it ends as a miss/timeout")
+    max_episode_s: float = _f(6.0, "episode time limit (s) before it ends as a miss/timeout")
     initiator_delay_s: float = _f(0.1, "ℓ: initiator observation/actuation delay (s)")
     history_len: int = _f(8, "number of past decision-rate observations in each observation history")
 
