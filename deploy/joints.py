@@ -12,9 +12,7 @@ its joint order).
 * position: each step from the previous setpoint limited to ``speed limit × dt``, then into the joint range;
 * velocity setpoint: within ± the speed limit;
 * gains: stiffness in [0, :data:`GAIN_MARGIN` × the servo's], damping in [0, :data:`GAIN_MARGIN` × its];
-* feed-forward torque: within ± the torque limit;
-* a simulated balance-assist wrench (sim only; a real robot cannot apply one): force and torque norms
-  within the config's bound (``skills.max_assist_fraction`` × body weight, torque × 0.5 m).
+* feed-forward torque: within ± the torque limit.
 
 Calling loop (the runner before it sends; the robot process again before it applies)::
 
@@ -24,7 +22,6 @@ Calling loop (the runner before it sends; the robot process again before it appl
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 from dataclasses import dataclass
 
@@ -54,14 +51,10 @@ class JointFacts:
     kd: np.ndarray
     stand: np.ndarray
     hw_index: tuple[int, ...]
-    max_assist_force: float = 0.0
-    max_assist_torque: float = 0.0
 
     @classmethod
-    def for_robot(cls, robot: str, torque_scale: float = 1.0, mass_scale: float = 1.0,
-                  max_assist_fraction: float = 0.0) -> JointFacts:
-        """Read ``swbc.robots.<robot>``; ``torque_scale`` / ``mass_scale`` are the config's θ scales and
-        ``max_assist_fraction`` bounds a simulated balance-assist wrench (× body weight; torque × 0.5 m)."""
+    def for_robot(cls, robot: str, torque_scale: float = 1.0) -> JointFacts:
+        """Read ``swbc.robots.<robot>``; ``torque_scale`` is the config's θ scale on the torque limits."""
         if robot not in ("g1", "go2"):
             raise RobotFactsError(f"unknown robot {robot!r}")
         m = importlib.import_module(f"swbc.robots.{robot}")
@@ -73,8 +66,7 @@ class JointFacts:
         facts = cls(robot=robot, names=tuple(m.JOINTS), lower=ranges[:, 0].copy(), upper=ranges[:, 1].copy(),
                     velocity=np.asarray(m.VELOCITY_LIMITS, float), torque=np.asarray(m.TORQUE_LIMITS, float) * torque_scale,
                     kp=np.asarray(m.KP, float), kd=np.asarray(m.KD, float), stand=np.asarray(m.STAND_QPOS, float),
-                    hw_index=hw, max_assist_force=max_assist_fraction * m.TOTAL_MASS * mass_scale * 9.81,
-                    max_assist_torque=max_assist_fraction * m.TOTAL_MASS * mass_scale * 9.81 * 0.5)
+                    hw_index=hw)
         for name in ("lower", "upper", "velocity", "torque", "kp", "kd", "stand"):
             if getattr(facts, name).shape != (n,):
                 raise RobotFactsError(f"{robot}: {name} has shape {getattr(facts, name).shape}, expected ({n},)")
@@ -100,11 +92,6 @@ class JointFacts:
         out[..., list(self.hw_index)] = v
         return out
 
-    def with_assist_bound(self, total_mass: float, fraction: float) -> JointFacts:
-        """These facts with the assist bound of a compiled model's mass (as :mod:`swbc.assist` bounds it)."""
-        force = fraction * total_mass * 9.81
-        return dataclasses.replace(self, max_assist_force=force, max_assist_torque=force * 0.5)
-
     def damping(self, q: np.ndarray) -> JointCommand:
         """The damping command: kp 0, the servos' own kd, no torque."""
         return JointCommand.damping(self.num_joints, self.kd, q)
@@ -115,8 +102,8 @@ def clamp_command(facts: JointFacts, command: JointCommand, *, previous: JointCo
     """The command made safe (see the module docstring) and how many entries were changed."""
     n = facts.num_joints
     parts = [np.asarray(getattr(command, f), dtype=float) for f in ("q", "dq", "kp", "kd", "tau")]
-    if any(p.shape != (n,) for p in parts) or np.asarray(command.assist).shape != (6,):
-        raise ValueError(f"{facts.robot}: a joint command has {n} entries per field and a 6-vector assist")
+    if any(p.shape != (n,) for p in parts):
+        raise ValueError(f"{facts.robot}: a joint command has {n} entries per field")
     if not dt > 0:
         raise ValueError(f"dt must be > 0, got {dt}")
     q, dq, kp, kd, tau = parts
@@ -136,16 +123,10 @@ def clamp_command(facts: JointFacts, command: JointCommand, *, previous: JointCo
     out_kp = np.where(bad_gain, 0.0, np.clip(np.nan_to_num(kp), 0.0, GAIN_MARGIN * facts.kp))
     out_kd = np.where(bad_gain, facts.kd, np.clip(np.nan_to_num(kd), 0.0, GAIN_MARGIN * facts.kd))
     out_tau = np.clip(np.where(np.isfinite(tau), tau, 0.0), -facts.torque, facts.torque)
-    assist = np.asarray(command.assist, float)
-    out_assist = np.where(np.isfinite(assist), assist, 0.0)
-    for part, limit in ((slice(0, 3), facts.max_assist_force), (slice(3, 6), facts.max_assist_torque)):
-        norm = float(np.linalg.norm(out_assist[part]))
-        if norm > limit:
-            out_assist[part] *= limit / norm
     changed = sum(int(np.count_nonzero(~np.isfinite(a) | (a != b)))
                   for a, b in ((q, out_q), (dq, out_dq), (kp, out_kp), (kd, out_kd), (tau, out_tau),
-                               (assist, out_assist)))
-    return JointCommand(q=out_q, dq=out_dq, kp=out_kp, kd=out_kd, tau=out_tau, assist=out_assist), changed
+                               ))
+    return JointCommand(q=out_q, dq=out_dq, kp=out_kp, kd=out_kd, tau=out_tau), changed
 
 
 __all__ = ["GAIN_MARGIN", "JointFacts", "RobotFactsError", "clamp_command"]

@@ -18,7 +18,7 @@ status      robot → operator          :class:`Status`
 Calling loop (the runner answering one state)::
 
     state = RobotState.from_message(msg, num_joints)           # DecodeError if malformed
-    command = JointCommand(q=..., dq=..., kp=..., kd=..., tau=..., assist=np.zeros(6))
+    command = JointCommand(q=..., dq=..., kp=..., kd=..., tau=...)
     bridge.send(Channel.JOINT_CMD, command.values(), ref_seq=state.seq, ref_stamp=state.stamp)
 """
 
@@ -117,17 +117,16 @@ class Command:
 @dataclass(frozen=True)
 class JointCommand:
     """Per-joint motor command in the robot's joint order: position and velocity setpoints, PD gains,
-    feed-forward torque (Unitree's LowCmd per motor), plus the sim-only balance-assist wrench on the base."""
+    feed-forward torque: Unitree's LowCmd per motor."""
 
     q: np.ndarray
     dq: np.ndarray
     kp: np.ndarray
     kd: np.ndarray
     tau: np.ndarray
-    assist: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     def values(self) -> np.ndarray:
-        return np.concatenate([self.q, self.dq, self.kp, self.kd, self.tau, self.assist])
+        return np.concatenate([self.q, self.dq, self.kp, self.kd, self.tau])
 
     @property
     def num_joints(self) -> int:
@@ -136,10 +135,10 @@ class JointCommand:
     @classmethod
     def from_values(cls, v: np.ndarray, num_joints: int) -> JointCommand:
         n = num_joints
-        if v.shape != (5 * n + 6,):
-            raise DecodeError("bad_joint_cmd", f"joint command has {v.size} values, expected {5 * n + 6}")
+        if v.shape != (5 * n,):
+            raise DecodeError("bad_joint_cmd", f"joint command has {v.size} values, expected {5 * n}")
         return cls(q=v[:n].copy(), dq=v[n:2 * n].copy(), kp=v[2 * n:3 * n].copy(), kd=v[3 * n:4 * n].copy(),
-                   tau=v[4 * n:5 * n].copy(), assist=v[5 * n:].copy())
+                   tau=v[4 * n:5 * n].copy())
 
     @classmethod
     def damping(cls, num_joints: int, kd: np.ndarray, q: np.ndarray) -> JointCommand:

@@ -14,7 +14,7 @@ Calling loop (runner side: the skill acts on a mirror; robot side: the sim appli
 
     load_state(model, data, handle, scene, ...)             # runner: own body and ball from RobotState
     skill.act(model, data)
-    command = command_from_mujoco(model, data, handle, skill.assist_wrench())
+    command = command_from_mujoco(model, data, handle)
     ...
     apply_command(model, data, handle, command)             # sim: the body's motors
     fields = state_values(model, data, handle, scene, other)
@@ -34,23 +34,20 @@ from swbc.scene import SceneInfo
 KP_PRM, KD_PRM = 4, 6
 
 
-def command_from_mujoco(model: mujoco.MjModel, data: mujoco.MjData, handle: RobotHandle,
-                        assist: np.ndarray) -> JointCommand:
+def command_from_mujoco(model: mujoco.MjModel, data: mujoco.MjData, handle: RobotHandle) -> JointCommand:
     """The joint command a skill has just written into ``data`` for ``handle``'s motors."""
     ids = handle.actuator_ids
     q, dq, tau = handle.read_command(data)
     return JointCommand(q=q, dq=dq, kp=model.actuator_gainprm[ids, KP_PRM].copy(),
-                        kd=model.actuator_gainprm[ids, KD_PRM].copy(), tau=tau,
-                        assist=np.asarray(assist, dtype=float).copy())
+                        kd=model.actuator_gainprm[ids, KD_PRM].copy(), tau=tau)
 
 
 def apply_command(model: mujoco.MjModel, data: mujoco.MjData, handle: RobotHandle, command: JointCommand) -> None:
-    """Drive ``handle``'s motors with ``command`` (gains included) and its assist wrench on the floating base."""
+    """Drive ``handle``'s motors with ``command`` (gains included)."""
     ids = handle.actuator_ids
     model.actuator_gainprm[ids, KP_PRM] = command.kp
     model.actuator_gainprm[ids, KD_PRM] = command.kd
     handle.write_command(data, command.q, command.dq, command.tau)
-    data.xfrc_applied[handle.root_body] = command.assist
 
 
 def state_values(model: mujoco.MjModel, data: mujoco.MjData, handle: RobotHandle, scene: SceneInfo,

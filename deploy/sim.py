@@ -106,11 +106,6 @@ class SimBody(SkillController):
             self._last_status = key
             self.world.publish_status(self.robot, out)
 
-    def assist_wrench(self) -> np.ndarray:
-        if self.local is not None:
-            return self.local.assist_wrench()
-        return np.zeros(6) if self._out is None else np.asarray(self._out.command.assist)
-
     def get_state(self) -> StateBlob:
         raise NotImplementedError("a body driven over the network cannot be snapshotted")
 

@@ -54,9 +54,8 @@ def initial_command(robot: str) -> SkillCommand:
 
 
 def robot_facts(robot: str, env: EnvConfig, handle: RobotHandle) -> JointFacts:
-    """The clamp facts of ``robot`` under ``env``'s θ (torque scale, assist bound of the compiled mass)."""
-    facts = JointFacts.for_robot(robot, torque_scale=env.robots.torque_scale)
-    return facts.with_assist_bound(handle.total_mass, env.skills.max_assist_fraction)
+    """The clamp facts of ``robot`` under ``env``'s θ (torque scale)."""
+    return JointFacts.for_robot(robot, torque_scale=env.robots.torque_scale)
 
 
 class SkillHost:
@@ -109,7 +108,7 @@ class SkillHost:
             self.skill.set_command(self.pending)
             self.pending = None
         self.active.act(m, d)
-        raw = command_from_mujoco(m, d, h, self.active.assist_wrench())
+        raw = command_from_mujoco(m, d, h)
         command, changed = clamp_command(self.facts, raw, previous=self.previous, measured=state.q, dt=self.dt)
         self.previous = command
         self.ticks += 1
@@ -148,9 +147,6 @@ class MirrorBody(SkillController):
         self.last, _ = self.host.tick(state)
         apply_command(model, data, self.handle, self.last)
         self.tick += 1
-
-    def assist_wrench(self) -> np.ndarray:
-        return np.zeros(6) if self.last is None else np.asarray(self.last.assist)
 
     def get_state(self) -> StateBlob:
         raise NotImplementedError("a mirrored robot is not snapshotted")

@@ -59,29 +59,26 @@ def test_g1_motor_order_is_its_joint_order():
 
 def _cmd(f: JointFacts, **over) -> JointCommand:
     n = f.num_joints
-    base = dict(q=f.stand.copy(), dq=np.zeros(n), kp=f.kp.copy(), kd=f.kd.copy(), tau=np.zeros(n), assist=np.zeros(6))
+    base = dict(q=f.stand.copy(), dq=np.zeros(n), kp=f.kp.copy(), kd=f.kd.copy(), tau=np.zeros(n))
     base.update(over)
     return JointCommand(**base)
 
 
 def test_clamps_nan_and_out_of_range_never_pass():
-    f = JointFacts.for_robot("go2").with_assist_bound(15.0, 0.3)
+    f = JointFacts.for_robot("go2")
     n = f.num_joints
     rng = np.random.default_rng(0)
     prev = _cmd(f)
     for _ in range(200):
         wild = rng.choice([np.nan, np.inf, -np.inf, 1e9, -1e9, 0.0, 1.0], size=(5, n))
-        cmd = JointCommand(q=wild[0], dq=wild[1], kp=wild[2], kd=wild[3], tau=wild[4],
-                           assist=rng.choice([np.nan, 1e9, -1e9, 1.0], size=6))
+        cmd = JointCommand(q=wild[0], dq=wild[1], kp=wild[2], kd=wild[3], tau=wild[4])
         out, changed = clamp_command(f, cmd, previous=prev, measured=f.stand, dt=0.02)
-        for name in ("q", "dq", "kp", "kd", "tau", "assist"):
+        for name in ("q", "dq", "kp", "kd", "tau"):
             assert np.all(np.isfinite(getattr(out, name))), name
         assert np.all(out.q >= f.lower) and np.all(out.q <= f.upper)
         assert np.all(np.abs(out.q - prev.q) <= f.velocity * 0.02 + 1e-12)
         assert np.all(np.abs(out.dq) <= f.velocity) and np.all(np.abs(out.tau) <= f.torque)
         assert np.all((out.kp >= 0) & (out.kp <= GAIN_MARGIN * f.kp)) and np.all((out.kd >= 0) & (out.kd <= GAIN_MARGIN * f.kd))
-        assert np.linalg.norm(out.assist[:3]) <= f.max_assist_force + 1e-9
-        assert np.linalg.norm(out.assist[3:]) <= f.max_assist_torque + 1e-9
         assert changed > 0
         prev = out
 

@@ -140,7 +140,7 @@ def test_robot_refuses_foreign_commands_arm_and_estop(pki, tmp_path):
         runner = _session(pki, "runner-go2", connect)              # the configured runner identity
         assert _wait(lambda: runner.wait_for_subscriber("go2", Channel.JOINT_CMD, 1.0), 20)
         time.sleep(1.0)
-        jc = np.zeros(5 * 12 + 6)
+        jc = np.zeros(5 * 12)
         for a in attackers.values():
             for k in range(3):
                 a.send("go2", Channel.JOINT_CMD, jc, ref_seq=k + 1, ref_stamp=100.0 + k)

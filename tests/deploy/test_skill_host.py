@@ -37,7 +37,7 @@ def test_applied_command_gives_the_pd_law_with_feed_forward():
     expected = cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - qd) + cmd.tau
     lim = model.actuator_forcerange[h.actuator_ids, 1]
     np.testing.assert_allclose(data.actuator_force[h.actuator_ids], np.clip(expected, -lim, lim), rtol=1e-9, atol=1e-9)
-    back = command_from_mujoco(model, data, h, np.zeros(6))
+    back = command_from_mujoco(model, data, h)
     for name in ("q", "dq", "kp", "kd", "tau"):                 # read back through the same one adapter
         np.testing.assert_array_equal(getattr(back, name), getattr(cmd, name))
 
@@ -69,15 +69,12 @@ class Spy(SkillController):
         remote, _ = self.host.tick(state)
         mujoco.mj_forward(model, data)
         self.skill.act(model, data)
-        raw = command_from_mujoco(model, data, self.handle, self.skill.assist_wrench())
+        raw = command_from_mujoco(model, data, self.handle)
         local, _ = clamp_command(self.facts, raw, previous=self.previous, measured=state.q, dt=self.host.dt)
         self.previous = local
         apply_command(model, data, self.handle, local)
         self.max_diff = max(self.max_diff, float(np.max(np.abs(remote.values() - local.values()))))
         self.tick += 1
-
-    def assist_wrench(self):
-        return self.skill.assist_wrench()
 
     def get_state(self):
         return self.skill.get_state()

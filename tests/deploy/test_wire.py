@@ -65,9 +65,9 @@ def test_typed_payloads():
             Command.from_message(decode(encode(Kind.CMD, bad, seq=1, stamp=0.0, sender=1), Kind.CMD))
     n = 12
     jc = JointCommand(q=np.arange(n) * 0.1, dq=np.ones(n), kp=np.full(n, 80.0), kd=np.full(n, 2.0), tau=np.zeros(n),
-                      assist=np.arange(6.0))
+)
     back = JointCommand.from_values(jc.values(), n)
-    for f in ("q", "dq", "kp", "kd", "tau", "assist"):
+    for f in ("q", "dq", "kp", "kd", "tau"):
         np.testing.assert_array_equal(getattr(back, f), getattr(jc, f))
     with pytest.raises(DecodeError):
         JointCommand.from_values(jc.values()[:-1], n)
