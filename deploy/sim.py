@@ -166,12 +166,17 @@ class SimWorld:
             return self.tick
         self._tick_time = t
         self.tick += 1
+        if self.tick == 1:                       # paced from the first answered tick on (see below)
+            self._t0_wall = time.monotonic() - t * self.pace
         if self.pace > 0:
             target = self._t0_wall + t * self.pace
             delay = target - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-        self.deadline = time.monotonic() + (self.dt * self.pace * 0.9 if self.pace > 0 else self.answer_timeout_s)
+        # The first tick of an episode waits up to answer_timeout_s in any pace: the runners reset their
+        # skills on it (a robot would wait for its first command after being armed, in damping).
+        paced = self.pace > 0 and self.tick > 0
+        self.deadline = time.monotonic() + (self.dt * self.pace * 0.9 if paced else self.answer_timeout_s)
         start = StateFlag.EPISODE_START if self.tick == 0 else StateFlag(0)
         for robot, ep in self.endpoints.items():
             self.publish_state(robot, ep, data, start)
