@@ -35,6 +35,7 @@ def test_deploy_extra_pulls_no_training_stack():
 
 ROBOT_SIDE = """
 import importlib.abc, sys
+AT_START = set(sys.modules)              # what the interpreter loaded before us (site, .pth hooks)
 BLOCKED = set(sys.argv[1].split(","))
 class Block(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path, target=None):
@@ -65,7 +66,7 @@ own = {"deploy", "common", "configs", "swbc", "actors", "league", "learners", "a
 def installed_package(name):
     f = getattr(sys.modules.get(name), "__file__", None) or ""
     return "site-packages" in f or "dist-packages" in f
-third = sorted({m.split(".")[0] for m in sys.modules} - set(sys.stdlib_module_names) - own)
+third = sorted({m.split(".")[0] for m in set(sys.modules) - AT_START} - set(sys.stdlib_module_names) - own)
 print("third-party:", ",".join(m for m in third if m.isidentifier() and not m.startswith("_") and installed_package(m)))
 sys.exit(1 if loaded else 0)
 """
