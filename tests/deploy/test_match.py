@@ -2,10 +2,10 @@
 agreement with the in-process episode, the same under mutual TLS and access control, and a runner killed
 mid-episode leaving its robot in damping within two control periods.
 
-The paced runs use half real time (``pace 2``: 40 ms of wall clock per 20 ms control tick): on the shared
-2-core test machine the G1's QP skill tick has a p99 of several ms and a tail near 20 ms, and a real-time
-world would count those ticks late. Watchdog and staleness run on robot time, so the 2-period bound is
-the same claim at any pace."""
+The paced runs use a quarter of real time (``pace 4``: 80 ms of wall clock per 20 ms control tick): on the
+shared 2-core test machine, with the whole suite and other work running, the G1's QP skill tick has a tail
+of tens of ms, and two late ticks in a row rightly damp a robot. Watchdog and staleness run on robot time,
+so the 2-period bound is the same claim at any pace (real-time runs: docs/RESULTS.md)."""
 
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ from deploy.match import Match, demo_bundles
 pytest.importorskip("zenoh")
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 REPO = Path(__file__).resolve().parents[2]
+PACE = "4"
 
 
 def _match_cli(*args: str) -> dict:
@@ -44,7 +45,7 @@ def test_match_over_zenoh_equals_the_in_process_episode():
 
 def test_match_with_mutual_tls_and_access_control():
     """The shipped ACLs allow exactly the flows a match needs (the positive side of the security tests)."""
-    out = _match_cli("--seed", "5", "--tls", "--pace", "2")
+    out = _match_cli("--seed", "5", "--tls", "--pace", PACE)
     assert out["tls"] is True and out["over_zenoh"] is True
     assert out["match"]["bodies"]["go2"]["damping_ticks"] == 0
     assert out["agreement"]["same"]["outcome"]
@@ -52,12 +53,12 @@ def test_match_with_mutual_tls_and_access_control():
 
 def test_sigkill_runner_mid_episode_damps_its_robot_within_two_control_periods(tmp_path):
     bundles, pub = demo_bundles(tmp_path / "demo", seed=11)
-    with Match(tmp_path / "work", bundles, pub, seed=11, pace=2.0) as m:
+    with Match(tmp_path / "work", bundles, pub, seed=11, pace=float(PACE)) as m:
         m.start()
         m.arm()
-        time.sleep(2.0)                                   # half real time: about 1 s of robot time in
+        time.sleep(4.0)                                   # about 1 s of robot time in
         m.procs["runner-go2"].popen.send_signal(signal.SIGKILL)
-        result = m.result(120.0)
+        result = m.result(300.0)
     go2, g1 = result["bodies"]["go2"], result["bodies"]["g1"]
     dt = 0.02
     assert go2["damping_reason"] == "WATCHDOG"
@@ -65,4 +66,4 @@ def test_sigkill_runner_mid_episode_damps_its_robot_within_two_control_periods(t
     assert go2["last_fresh_time"] > 0.5                     # it was killed mid-episode, not before it
     assert go2["first_damping_time"] - go2["last_fresh_time"] <= 2 * dt + 1e-9
     assert go2["first_damping_time"] - go2["last_fresh_time"] >= 2 * dt - 1e-9     # not sooner: one late tick holds
-    assert g1["damping_ticks"] == 0                          # the other robot's runner is alive
+    assert g1["damping_ticks"] == 0, g1                      # the other robot's runner is alive
