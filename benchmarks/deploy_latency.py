@@ -16,8 +16,9 @@ Prints one JSON object; every figure is measured in this run against real proces
   (the "leaves within 2 ms of its arrival" figure).
 * ``state_to_joint_cmd_us``: the same for robot states → joint commands, per robot (the skill's 50 Hz tick:
   mirror update, skill act, adapter, clamps), with the robot at its start pose each time.
-* ``bundle_push_ms``: ``python -m deploy.bundle push``'s path (query with the tar, verify, install, reply),
-  per push, with the bundle size.
+* ``bundle_push_ms``: a bundle sent as a query over an open operator session until the runner's reply
+  (transfer, verify, atomic install), per push, with the bundle size; ``bundle_push_one_shot_ms``: the
+  whole ``python -m deploy.bundle push`` path, session open and connect included.
 """
 
 from __future__ import annotations
@@ -210,11 +211,13 @@ def runner_latency(work: Path, n_frames: int, n_states: int) -> dict[str, object
 
 
 def bundle_push(work: Path, n: int) -> dict[str, object]:
-    from deploy.bundle_topic import push_bundle
+    from configs.schema import RunConfig
+    from deploy.bridge import ZenohBridge
+    from deploy.bundle_topic import push_bundle, push_on
     from deploy.export import export_bundle, read_pool_member
     from deploy.install import BundleStore
     from deploy.keys import load_private_key, load_public_key
-    from deploy.zenoh_config import ZenohOptions
+    from deploy.zenoh_config import ZenohOptions, build_config
 
     bundles, pub = demo_bundles(work / "push-demo", seed=1)
     store = work / "push-store"
@@ -222,29 +225,38 @@ def bundle_push(work: Path, n: int) -> dict[str, object]:
     port = free_port()
     proc = Proc("runner push", ["deploy.runner", "--robot", "go2", "--pubkey", str(pub), "--store", str(store),
                                 "--listen", f"tcp/127.0.0.1:{port}", "--status-period", "3600"])
-    samples, sizes = [], []
+    member = read_pool_member(next((work / "push-demo" / "pool").glob("responder-*.json")).with_suffix(""))
+    paths = []
+    for v in range(2, n + 3):
+        paths.append(work / f"push-v{v}.tar")
+        export_bundle(member, load_private_key(work / "push-demo" / "keys"), paths[-1], env=RunConfig().env, version=v)
+    session_s, one_shot_s = [], 0.0
     try:
         proc.wait_line("ready", 120)
-        member = read_pool_member(next((work / "push-demo" / "pool").glob("responder-*.json")).with_suffix(""))
-        from configs.schema import RunConfig
-
-        for v in range(2, n + 2):
-            path = work / f"push-v{v}.tar"
-            export_bundle(member, load_private_key(work / "push-demo" / "keys"), path, env=RunConfig().env, version=v)
-            data = path.read_bytes()
-            opts = ZenohOptions(listen=(f"tcp/127.0.0.1:{free_port()}",), connect=(f"tcp/127.0.0.1:{port}",))
-            time.sleep(0.2)
-            t0 = time.perf_counter()
-            ok, line = push_bundle(opts, "go2", data, timeout_s=20)
-            samples.append(time.perf_counter() - t0)
-            sizes.append(len(data))
-            if not ok:
-                raise RuntimeError(line)
+        opts = ZenohOptions(listen=(f"tcp/127.0.0.1:{free_port()}",), connect=(f"tcp/127.0.0.1:{port}",))
+        with ZenohBridge(build_config(opts, default_listen=())) as op:
+            if not op.wait_for_peers(10.0):
+                raise RuntimeError("operator did not connect")
+            for path in paths[:-1]:
+                t0 = time.perf_counter()
+                ok, line = push_on(op, "go2", path.read_bytes(), timeout_s=20)
+                session_s.append(time.perf_counter() - t0)
+                if not ok:
+                    raise RuntimeError(line)
+        opts = ZenohOptions(listen=(f"tcp/127.0.0.1:{free_port()}",), connect=(f"tcp/127.0.0.1:{port}",))
+        t0 = time.perf_counter()
+        ok, line = push_bundle(opts, "go2", paths[-1].read_bytes(), timeout_s=20)
+        one_shot_s = time.perf_counter() - t0
+        if not ok:
+            raise RuntimeError(line)
     finally:
         proc.stop()
-    return {"bundle_bytes": sizes[0], "bundle_push_ms": [round(s * 1e3, 1) for s in samples],
-            "bundle_push_ms_median": round(float(np.median(samples)) * 1e3, 1),
-            "note": "each push opens the operator's Zenoh session, connects, queries, and the runner verifies and installs"}
+    return {"bundle_bytes": paths[0].stat().st_size,
+            "bundle_push_ms": {"n": len(session_s), "median": round(float(np.median(session_s)) * 1e3, 1),
+                               "max": round(max(session_s) * 1e3, 1)},
+            "bundle_push_one_shot_ms": round(one_shot_s * 1e3, 1),
+            "note": "bundle_push_ms: query with the tar over an open operator session until the runner's reply "
+                    "(transfer, verify, install); one_shot: what deploy.bundle push does (session open and connect too)"}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,8 @@ and on the runner's stderr; an install swaps the running policy at the next safe
 Calling loop::
 
     queryable = serve_bundles(bridge, "go2", store, public_key, runner)      # runner side
-    accepted, line = push_bundle(options, "go2", tar_bytes, timeout_s=10)    # operator side
+    accepted, line = push_bundle(options, "go2", tar_bytes, timeout_s=10)    # operator side (own session)
+    accepted, line = push_on(bridge, "go2", tar_bytes)                        # over an open session
 """
 
 from __future__ import annotations
@@ -60,20 +61,25 @@ def serve_bundles(bridge: ZenohBridge, robot: str, store: BundleStore, public_ke
     return bridge.session.declare_queryable(bundle_key(robot), on_query)
 
 
-def push_bundle(options: ZenohOptions, robot: str, data: bytes, *, timeout_s: float = 10.0) -> tuple[bool, str]:
-    """Send a bundle to ``robot``'s runner and wait for its answer: (installed?, answer line)."""
+def push_on(bridge: ZenohBridge, robot: str, data: bytes, *, timeout_s: float = 10.0) -> tuple[bool, str]:
+    """Send a bundle to ``robot``'s runner over an open session and wait for its answer: (installed?, line).
+    The query is re-sent only while no runner has answered at all (it has not reached one yet)."""
     if len(data) > MAX_BUNDLE_BYTES:
         raise CliError(f"bundle is larger than {MAX_BUNDLE_BYTES} bytes")
-    with ZenohBridge(build_config(options, default_listen=())) as bridge:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            replies = list(bridge.session.get(bundle_key(robot), payload=data, timeout=max(0.1, deadline - time.monotonic())))
-            for reply in replies:
-                if reply.ok is not None:
-                    return True, reply.ok.payload.to_bytes().decode("utf-8", "replace")
-                return False, reply.err.payload.to_bytes().decode("utf-8", "replace")
-            time.sleep(0.1)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for reply in bridge.session.get(bundle_key(robot), payload=data, timeout=max(0.1, deadline - time.monotonic())):
+            if reply.ok is not None:
+                return True, reply.ok.payload.to_bytes().decode("utf-8", "replace")
+            return False, reply.err.payload.to_bytes().decode("utf-8", "replace")
+        time.sleep(0.05)
     raise CliError(f"no runner answered on {bundle_key(robot)} within {timeout_s} s")
 
 
-__all__ = ["BundleTaker", "bundle_key", "push_bundle", "serve_bundles"]
+def push_bundle(options: ZenohOptions, robot: str, data: bytes, *, timeout_s: float = 10.0) -> tuple[bool, str]:
+    """Open an operator session, send a bundle to ``robot``'s runner, wait for its answer."""
+    with ZenohBridge(build_config(options, default_listen=())) as bridge:
+        return push_on(bridge, robot, data, timeout_s=timeout_s)
+
+
+__all__ = ["BundleTaker", "bundle_key", "push_bundle", "push_on", "serve_bundles"]
