@@ -111,9 +111,11 @@ class Match:
     """The processes of one match (see the module docstring)."""
 
     def __init__(self, work: Path, bundles: dict[str, Path], pubkey: Path, *, seed: int, pace: float = 1.0,
-                 tls: bool = False, answer_timeout_s: float = 0.5) -> None:
+                 tls: bool = False, answer_timeout_s: float = 0.5, zenoh_dir: Path | None = None) -> None:
         self.work, self.bundles, self.pubkey = Path(work), bundles, Path(pubkey)
-        self.seed, self.pace, self.tls, self.answer_timeout_s = seed, pace, tls, answer_timeout_s
+        self.seed, self.pace, self.answer_timeout_s = seed, pace, answer_timeout_s
+        self.tls = tls or zenoh_dir is not None
+        self.zenoh_dir = zenoh_dir
         self.ports = {n: free_port() for n in ("robot-g1", "robot-go2", "runner-g1", "runner-go2")}
         self.procs: dict[str, Proc] = {}
         self.verified: dict[str, Bundle] = {}
@@ -138,8 +140,15 @@ class Match:
         from deploy.certs import CertAuthority
         from deploy.zenoh_config import SHIPPED_DIR
 
+        names = ("robot-g1", "robot-go2", "runner-g1", "runner-go2", "operator")
+        if self.zenoh_dir is not None:              # the site's own configs and certificates
+            for name in names:
+                if not (self.zenoh_dir / f"{name}.json5").is_file():
+                    raise CliError(f"--zenoh-dir {self.zenoh_dir} has no {name}.json5")
+            shutil.copytree(self.zenoh_dir, self.work, dirs_exist_ok=True)
+            return
         ca = CertAuthority.create(self.work / "certs")
-        for name in ("robot-g1", "robot-go2", "runner-g1", "runner-go2", "operator"):
+        for name in names:
             ca.issue(name)
             shutil.copy(SHIPPED_DIR / f"{name}.json5", self.work / f"{name}.json5")
 
@@ -273,7 +282,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--pubkey", help="public key of the bundles' signer")
     p.add_argument("--demo-policies", action="store_true", help="untrained random policies signed with a fresh key")
     p.add_argument("--pace", type=float, default=0.0, help="wall s per sim s (default 0: lockstep; 1: real time)")
-    p.add_argument("--tls", action="store_true", help="mutual TLS and access control on every session")
+    p.add_argument("--tls", action="store_true", help="mutual TLS and access control on every session (the "
+                   "shipped deploy/zenoh configs, fresh certificates in the work folder)")
+    p.add_argument("--zenoh-dir", help="a folder with robot-*/runner-*/operator .json5 configs and their certs/ "
+                   "(implies --tls; endpoints are set per run on free loopback ports)")
     p.add_argument("--work-dir", help="keep stores, certificates and configs here (default: a temp folder)")
     p.add_argument("--timeout", type=positive(), default=300.0, help="seconds for the whole match (default 300)")
     p.add_argument("--json", action="store_true", help="print one JSON line")
@@ -295,7 +307,8 @@ def _main(args: argparse.Namespace) -> int:
     else:
         raise CliError("give --initiator, --responder and --pubkey, or --demo-policies")
     t0 = time.monotonic()
-    with Match(work, bundles, pubkey, seed=args.seed, pace=args.pace, tls=args.tls) as m:
+    zenoh_dir = Path(args.zenoh_dir) if args.zenoh_dir else None
+    with Match(work, bundles, pubkey, seed=args.seed, pace=args.pace, tls=args.tls, zenoh_dir=zenoh_dir) as m:
         try:
             m.start()
             m.arm()
@@ -310,7 +323,7 @@ def _main(args: argparse.Namespace) -> int:
         plain = plain_episode(m.verified, env, args.seed)
     keys = ("outcome", "side", "crossing_y", "crossing_z", "t_contact", "decisions", "sim_steps")
     out = {"outcome": result["outcome"], "side": result["side"], "over_zenoh": True, "seed": args.seed,
-           "tls": args.tls, "pace": args.pace, "policies": "random-untrained" if args.demo_policies else "bundles",
+           "tls": m.tls, "pace": args.pace, "policies": "random-untrained" if args.demo_policies else "bundles",
            "match": result, "reference": ref, "agreement": agreement(result, ref),
            "plain_env": {k: plain[k] for k in keys}, "plain_env_agreement": agreement_summary(result, plain),
            "wall_s": round(wall, 2)}

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -26,6 +28,7 @@ from deploy.zenoh_config import SHIPPED_DIR, ZenohOptions, build_config
 pytest.importorskip("zenoh")
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 IDENTITIES = ("robot-go2", "runner-go2", "operator", "runner-g1", "robot-g1")
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -110,6 +113,12 @@ def test_runner_refuses_foreign_observations_estop_and_bundles(pki, tmp_path, ma
         assert ok and "installed go2 v3" in line
         refused, line = push_bundle(op, "go2", make_bundle(name="v2b.tar", version=2, seed=5).read_bytes(), timeout_s=20)
         assert not refused and "older than the installed version 3" in line
+        cli = subprocess.run([sys.executable, "-m", "deploy.bundle", "push", "--bundle",
+                              str(make_bundle(name="v1b.tar", version=1, seed=6)), "--robot", "go2", "--zenoh-config",
+                              str(pki / "operator.json5"), "--listen", f"tls/127.0.0.1:{free_port()}", "--connect",
+                              connect], cwd=REPO, capture_output=True, text=True, timeout=120)
+        lines = cli.stderr.strip().splitlines()
+        assert cli.returncode == 2 and len(lines) == 1 and "older than the installed version 3" in lines[0], cli.stderr
         assert BundleStore(store).installed().version == 3
         log = [json.loads(x) for x in (store / "install.log").read_text().splitlines()]
         assert log[-1]["event"] == "refused"
