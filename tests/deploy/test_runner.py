@@ -1,155 +1,135 @@
-"""PolicyRunner over an in-process bus with a fake clock: history window, watchdog, e-stop, heartbeats, CLI errors."""
+"""The runner over an in-process bus: event-driven decisions that carry their frame, joint commands that
+carry their state, the persisted e-stop, bundle swaps only at a safe state, a safe last command, CLI errors."""
 
 from __future__ import annotations
 
-import io
 import subprocess
 import sys
-import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
-from deploy import bundle as B
-from deploy.bridge import (
-    BODY_CHANNELS,
-    FLAG_ESTOP,
-    FLAG_WATCHDOG,
-    RUNNER_CHANNELS,
-    STATE_ESTOP,
-    STATE_RUNNING,
-    STATE_WATCHDOG,
-    LocalBridge,
-    LocalBus,
-)
-from deploy.policy_runtime import MlpPolicy
-from deploy.runner import HistoryWindow, PolicyRunner, main
-from deploy.safety import SafetyConfig
+from deploy.bridge import LocalBridge, LocalBus
+from deploy.install import BundleStore
+from deploy.keys import load_public_key
+from deploy.messages import Channel, Command, CommandFlag, JointCommand, RobotState, StateFlag
+from deploy.mj_adapter import state_values
+from deploy.runner import Runner
+from deploy.verify import load_bundle
+from swbc.robots import go2
+from swbc.scene import build_scene, place_robot
 
+pytestmark = pytest.mark.timeout(120)
 REPO = Path(__file__).resolve().parents[2]
 
 
-class FakeClock:
-    """A settable monotonic clock."""
-
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
 @pytest.fixture
-def setup(make_bundle, keys):
-    policy = MlpPolicy(B.load_bundle(make_bundle(), B.load_public_key(keys.public)))
-    clock = FakeClock()
+def rig(make_bundle, keys, tmp_path, tools):
+    bundle = load_bundle(make_bundle(), load_public_key(keys.public), robot="go2")
     bus = LocalBus()
-    runner_side = LocalBridge(bus, "go2", RUNNER_CHANNELS, frame_dim=policy.frame_dim, clock=clock)
-    body = LocalBridge(bus, "go2", BODY_CHANNELS, clock=clock)
-    status = io.StringIO()
-    runner = PolicyRunner(policy, runner_side, safety=SafetyConfig(watchdog_ms=250), status_out=status,
-                          clock=clock)
-    yield policy, clock, runner, body, status
+    runner_side, world = LocalBridge(bus), LocalBridge(bus)
+    runner = Runner("go2", bundle, runner_side, state_dir=tmp_path / "state")
+    runner.start()
+    for ch in (Channel.CMD, Channel.JOINT_CMD):
+        world.subscribe("go2", ch)
+    model, scene = build_scene(tools.env())
+    data = mujoco.MjData(model)
+    place_robot(model, data, scene.go2, go2, *scene.go2_start)
+    mujoco.mj_forward(model, data)
+    fields = state_values(model, data, scene.go2, scene, scene.g1)
+    yield runner, world, fields, bundle
     runner_side.close()
-    body.close()
+    world.close()
 
 
-def test_history_window_pads_with_the_oldest_frame():
-    w = HistoryWindow(3, 2)
-    with pytest.raises(ValueError, match="empty"):
-        w.array()
-    w.push([1, 1])
-    w.push([2, 2])
-    np.testing.assert_array_equal(w.array(), [[1, 1], [1, 1], [2, 2]])
-    w.push([3, 3])
-    w.push([4, 4])
-    np.testing.assert_array_equal(w.array(), [[2, 2], [3, 3], [4, 4]])
-    for bad in ([1.0], [np.nan, 1.0]):
-        with pytest.raises(ValueError):
-            w.push(bad)
+def _state(world, fields, t: float, flags=StateFlag.ARMED, episode=1, frame_seq=0) -> int:
+    return world.send("go2", Channel.STATE, RobotState(**fields).values(), flags=int(flags), stamp=t,
+                      ref_seq=frame_seq, episode=episode)
 
 
-def test_runner_acts_then_watchdog_then_recovers(setup):
-    policy, clock, runner, body, status = setup
-    assert runner.tick().flags & FLAG_WATCHDOG                       # nothing received yet
-    rng = np.random.default_rng(0)
-    frames = rng.normal(0, 1, (6, policy.frame_dim)).astype(np.float32)
-    sent: list[np.ndarray] = []
-    for f in frames:
-        body.send_frame(f)
-        sent.append(f)
-        clock.t += 0.1
-        cmd = runner.tick()
-        window = np.stack(([sent[0]] * policy.history_len + sent)[-policy.history_len:])
-        assert cmd.flags == 0 and cmd.action == policy.act(window).action
-        assert cmd.confidence == pytest.approx(policy.probs(window)[cmd.action], rel=1e-6)
-    assert runner.state == STATE_RUNNING
-    clock.t += 0.3                                                   # frames stop
-    cmd = runner.tick()
-    assert cmd.flags & FLAG_WATCHDOG and cmd.action == policy.manifest.safe_action
-    assert runner.state == STATE_WATCHDOG and runner.gate.watchdog.trips == 1
-    body.send_frame(frames[0])                                       # frames resume: the window restarts
-    clock.t += 0.1
-    cmd = runner.tick()
-    assert cmd.flags == 0 and cmd.action == policy.act(np.stack([frames[0]] * policy.history_len)).action
-    commands = body.poll_commands()
-    assert len(commands) == 9 and [c.seq for c in commands] == list(range(1, 10))
-    beats = body.poll_heartbeats()                                   # every 0.5 s of runner time
-    assert len(beats) == 2 and beats[-1].state == STATE_RUNNING and beats[-1].frames == 6
-    hb = runner.heartbeat(clock.t)
-    assert (hb.watchdog_trips, hb.frames, hb.commands, hb.state) == (1, 7, 9, STATE_RUNNING)
-    assert "runner go2:" in status.getvalue()
+def test_frames_and_states_are_answered_with_their_sequence_and_stamp(rig):
+    runner, world, fields, _ = rig
+    frame = np.zeros(runner.policy.frame_dim)
+    fseq = world.send("go2", Channel.OBS, frame, stamp=0.0, episode=1)
+    cmds = world.poll("go2", Channel.CMD)
+    assert len(cmds) == 1 and (cmds[0].msg.ref_seq, cmds[0].msg.ref_stamp, cmds[0].msg.episode) == (fseq, 0.0, 1)
+    assert Command.from_message(cmds[0].msg).action == runner.policy.act(np.zeros((4, 5))).action
+    sseq = _state(world, fields, 0.0, StateFlag.ARMED | StateFlag.EPISODE_START, frame_seq=fseq)
+    joints = world.poll("go2", Channel.JOINT_CMD)
+    assert len(joints) == 1 and (joints[0].msg.ref_seq, joints[0].msg.ref_stamp) == (sseq, 0.0)
+    jc = JointCommand.from_values(joints[0].msg.values, 12)
+    assert np.all(np.isfinite(jc.values())) and np.all(jc.kp > 0)
+    world.send("go2", Channel.OBS, np.full(runner.policy.frame_dim, 1e30), stamp=0.1, episode=1)
+    assert world.poll("go2", Channel.CMD) == [] and runner.decider.refused["range"] == 1
+    assert len(runner.latency_s) == 1
 
 
-def test_runner_estop_latches(setup):
-    policy, clock, runner, body, _ = setup
-    body.send_frame(np.zeros(policy.frame_dim))
-    assert runner.tick().flags == 0
-    body.send_estop()
-    for _ in range(3):
-        body.send_frame(np.zeros(policy.frame_dim))
-        clock.t += 0.1
-        cmd = runner.tick()
-        assert cmd.flags & FLAG_ESTOP and cmd.safe and cmd.action == 0
-    assert runner.state == STATE_ESTOP
-    assert "estop" in runner.status_line(clock.t)
+def test_stale_frames_give_the_safe_command_once(rig):
+    runner, world, fields, _ = rig
+    world.send("go2", Channel.OBS, np.zeros(runner.policy.frame_dim), stamp=0.0, episode=1)
+    world.poll("go2", Channel.CMD)
+    for k in range(1, 16):                                  # states run on; frames have stopped
+        _state(world, fields, 0.02 * k)
+    cmds = [Command.from_message(d.msg) for d in world.poll("go2", Channel.CMD)]
+    assert len(cmds) == 1 and cmds[0].flags == CommandFlag.SAFE | CommandFlag.WATCHDOG and cmds[0].action == 0
 
 
-def test_run_loop_ends_with_a_safe_command(make_bundle, keys):
-    policy = MlpPolicy(B.load_bundle(make_bundle(), B.load_public_key(keys.public)))
-    bus = LocalBus()
-    with LocalBridge(bus, "go2", RUNNER_CHANNELS) as runner_side, LocalBridge(bus, "go2", BODY_CHANNELS) as body:
-        runner = PolicyRunner(policy, runner_side, rate_hz=10.0)
-        t0 = time.monotonic()
-        ticks = runner.run(max_seconds=0.35)
-        assert 3 <= ticks <= 5 and time.monotonic() - t0 < 1.0
-        commands = body.poll_commands()
-        assert len(commands) == ticks + 1 and all(c.safe for c in commands) and commands[-1].action == 0
+def test_estop_is_persisted_and_survives_a_runner_restart(rig, tmp_path):
+    runner, world, fields, bundle = rig
+    world.send_estop("go2")
+    assert runner.estop.engaged and (tmp_path / "state" / "estop.json").exists()
+    world.send("go2", Channel.OBS, np.zeros(runner.policy.frame_dim), stamp=0.0, episode=1)
+    cmd = Command.from_message(world.poll("go2", Channel.CMD)[0].msg)
+    assert cmd.flags & CommandFlag.ESTOP and cmd.safe
+    again = Runner("go2", bundle, LocalBridge(LocalBus()), state_dir=tmp_path / "state")
+    assert again.estop_engaged
 
 
-def test_cli_bad_input_exits_2_with_one_line(make_bundle, keys, other_keys, tmp_path, capsys):
-    path = make_bundle()
+def test_bundle_swaps_only_at_a_safe_state(rig, make_bundle, keys):
+    runner, world, fields, _ = rig
+    newer = load_bundle(make_bundle(name="v2.tar", version=2, seed=3), load_public_key(keys.public))
+    _state(world, fields, 0.0, StateFlag.ARMED | StateFlag.EPISODE_START)
+    assert runner.offer_bundle(newer) is False and runner.bundle.manifest.version == 1
+    _state(world, fields, 0.02, StateFlag.ARMED)
+    assert runner.bundle.manifest.version == 1
+    _state(world, fields, 0.04, StateFlag.DAMPING)             # the robot is not armed: safe to swap
+    assert runner.bundle.manifest.version == 2
+
+
+def test_stop_sends_the_safe_command_last_and_no_more_joint_commands(rig):
+    runner, world, fields, _ = rig
+    world.send("go2", Channel.OBS, np.zeros(runner.policy.frame_dim), stamp=0.0, episode=1)
+    _state(world, fields, 0.0, StateFlag.ARMED | StateFlag.EPISODE_START)
+    last = runner.stop()
+    assert last.safe and last.action == runner.policy.manifest.safe_action
+    cmds = world.poll("go2", Channel.CMD)
+    assert Command.from_message(cmds[-1].msg).safe
+    world.poll("go2", Channel.JOINT_CMD)
+    _state(world, fields, 0.02)
+    assert world.poll("go2", Channel.JOINT_CMD) == []
+
+
+def _run(args: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "deploy.runner", *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_cli_bad_input_exits_2_with_one_line(make_bundle, keys, other_keys, tmp_path):
+    store = tmp_path / "store"
+    v2 = make_bundle(name="v2.tar", version=2)
+    BundleStore(store, robot="go2").install(v2, load_public_key(keys.public))
     cases = [
-        (["--bundle", str(path), "--pubkey", str(other_keys.public), "--robot", "go2"], "signed by key"),
-        (["--bundle", str(path), "--pubkey", str(keys.public), "--robot", "g1"], "is for robot go2"),
-        (["--bundle", str(tmp_path / "none"), "--pubkey", str(keys.public), "--robot", "go2"], "does not exist"),
-        (["--bundle", str(path), "--pubkey", str(keys.public), "--robot", "h1"], "invalid choice"),
-        (["--bundle", str(path), "--pubkey", str(keys.public), "--robot", "go2", "--watchdog-ms", "0"],
-         "watchdog_ms"),
-        (["--bundle", str(path), "--pubkey", str(keys.public), "--robot", "go2", "--zenoh-listen", "tcp/x:y"],
-         "cannot open Zenoh session"),
+        (["--robot", "go2", "--pubkey", str(other_keys.public), "--store", str(store)], "signed by key"),
+        (["--robot", "go2", "--pubkey", str(keys.public), "--store", str(store), "--bundle",
+          str(make_bundle(name="v1.tar", version=1))], "older than the installed version 2"),
+        (["--robot", "g1", "--pubkey", str(keys.public), "--store", str(store)], "belongs to robot go2"),
+        (["--robot", "go2", "--pubkey", str(keys.public), "--store", str(store), "--listen", "tcp/0.0.0.0:7447"],
+         "wildcard"),
+        (["--robot", "go2", "--pubkey", str(keys.public)], "--store"),
     ]
-    for argv, message in cases:
-        assert main(argv) == 2, argv
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and message in err[0], (argv, err)
-
-
-def test_cli_subprocess_rejects_tampered_bundle(make_bundle, keys):
-    path = make_bundle()
-    (path / B.WEIGHTS_FILE).write_bytes((path / B.WEIGHTS_FILE).read_bytes()[:-4] + b"\0\0\0\0")
-    proc = subprocess.run([sys.executable, "-m", "deploy.runner", "--bundle", str(path), "--pubkey",
-                           str(keys.public), "--robot", "go2", "--max-seconds", "1"],
-                          cwd=REPO, capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and "tampered" in proc.stderr
+    for args, needle in cases:
+        proc = _run(args)
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1 and needle in lines[0], (args, proc.stderr)

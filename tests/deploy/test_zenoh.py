@@ -1,137 +1,88 @@
-"""Real Zenoh round trips on 127.0.0.1 (peer mode, multicast scouting off, free ports).
-
-1. In one process: a runner thread on its own ZenohBridge, a body-side ZenohBridge connected to it: frames go
-   out, commands come back with the policy's action, the watchdog fires when frames stop, the e-stop latches.
-2. The CLI runner as a subprocess connecting to a listening test bridge, ending on ``--max-seconds``.
-"""
+"""Zenoh configuration rules and real sessions on loopback: multicast off, no wildcard listeners, the shipped
+json5 configs, and the e-stop's priority as a subscriber receives it."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import threading
+import json
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from deploy import bundle as B
-from deploy.bridge import (
-    BODY_CHANNELS,
-    FLAG_ESTOP,
-    FLAG_WATCHDOG,
-    RUNNER_CHANNELS,
-    STATE_WATCHDOG,
-    Channel,
-    Command,
-    ZenohBridge,
-)
-from deploy.policy_runtime import MlpPolicy
-from deploy.runner import PolicyRunner
-from deploy.safety import SafetyConfig
+from deploy.bridge import QOS, ZenohBridge
+from deploy.cli import CliError
+from deploy.messages import Channel
+from deploy.zenoh_config import SHIPPED_DIR, ZenohOptions, build_config
 
-pytest.importorskip("zenoh")
-REPO = Path(__file__).resolve().parents[2]
+zenoh = pytest.importorskip("zenoh")
+pytestmark = pytest.mark.timeout(60)
 
 
-def _non_defer_frame(policy: MlpPolicy) -> tuple[np.ndarray, int]:
-    """A constant frame whose history makes the policy choose something other than the safe action."""
-    rng = np.random.default_rng(0)
-    for _ in range(200):
-        frame = rng.normal(0, 2, policy.frame_dim).astype(np.float32)
-        action = policy.act(np.stack([frame] * policy.history_len)).action
-        if action != policy.manifest.safe_action:
-            return frame, action
-    raise AssertionError("no frame found that the policy answers with a non-safe action")
+def _get(cfg, key):
+    return json.loads(cfg.get_json(key))
 
 
-def _stream(body: ZenohBridge, frame: np.ndarray, seconds: float, hz: float = 50.0) -> list[Command]:
-    commands: list[Command] = []
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        body.send_frame(frame)
-        time.sleep(1.0 / hz)
-        commands += body.poll_commands()
-    return commands
+def test_multicast_scouting_is_off_whatever_the_file_says(tmp_path: Path):
+    f = tmp_path / "c.json5"
+    f.write_text('{ mode: "peer", scouting: { multicast: { enabled: true } }, listen: { endpoints: ["tcp/127.0.0.1:0"] } }')
+    assert _get(build_config(ZenohOptions(config_file=f)), "scouting/multicast/enabled") is False
+    assert _get(build_config(ZenohOptions()), "scouting/multicast/enabled") is False
 
 
-def _wait_for(predicate, timeout_s: float, body: ZenohBridge) -> list[Command]:
-    commands: list[Command] = []
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        commands += body.poll_commands()
-        if predicate(commands):
-            return commands
-        time.sleep(0.02)
-    raise AssertionError(f"condition not met within {timeout_s} s; last commands: {commands[-3:]}")
+def test_default_endpoint_is_loopback_and_wildcards_are_refused(tmp_path: Path):
+    assert _get(build_config(ZenohOptions()), "listen/endpoints") == ["tcp/127.0.0.1:7447"]
+    for ep in ("tcp/0.0.0.0:7447", "tls/[::]:7447"):
+        with pytest.raises(CliError, match="wildcard"):
+            build_config(ZenohOptions(listen=(ep,)))
+    f = tmp_path / "c.json5"
+    f.write_text('{ mode: "peer" }')                       # Zenoh's own default would listen on [::]
+    assert _get(build_config(ZenohOptions(config_file=f)), "listen/endpoints") == ["tcp/127.0.0.1:7447"]
 
 
-def test_in_process_round_trip_watchdog_and_estop(make_bundle, keys, free_port):
-    policy = MlpPolicy(B.load_bundle(make_bundle(), B.load_public_key(keys.public)))
-    frame, expected = _non_defer_frame(policy)
+def test_bad_config_files_are_one_line(tmp_path: Path):
+    f = tmp_path / "c.json5"
+    f.write_text("{ bogus: 1 }")
+    with pytest.raises(CliError, match="invalid"):
+        build_config(ZenohOptions(config_file=f))
+    f.write_text('{ transport: { link: { tls: { root_ca_certificate: "certs/nowhere.pem" } } } }')
+    with pytest.raises(CliError, match="nowhere.pem does not exist"):
+        build_config(ZenohOptions(config_file=f))
+
+
+@pytest.mark.parametrize("path", sorted(SHIPPED_DIR.glob("*.json5")), ids=lambda p: p.name)
+def test_shipped_configs(path: Path):
+    cfg = zenoh.Config.from_json5(path.read_text())
+    assert _get(cfg, "scouting/multicast/enabled") is False
+    assert all(ep.split("/")[1].startswith(("127.0.0.1", "localhost")) for ep in _get(cfg, "listen/endpoints"))
+    if path.name != "local.json5":
+        tls = _get(cfg, "transport/link/tls")
+        assert tls["enable_mtls"] is True and tls["root_ca_certificate"] == "certs/ca.pem"
+        acl = _get(cfg, "access_control")
+        assert acl["enabled"] is True and acl["default_permission"] == "deny"
+        assert all(ep.startswith("tls/") for ep in _get(cfg, "listen/endpoints"))
+
+
+def test_estop_travels_at_real_time_priority_and_blocks(free_port):
+    """The receiving side sees the e-stop's priority (breakage: e-stop at background priority)."""
     port = free_port()
-    runner_side = ZenohBridge("go2", RUNNER_CHANNELS, listen=[f"tcp/127.0.0.1:{port}"], frame_dim=policy.frame_dim)
-    body = ZenohBridge("go2", BODY_CHANNELS, connect=[f"tcp/127.0.0.1:{port}"])
-    stop = threading.Event()
-    runner = PolicyRunner(policy, runner_side, safety=SafetyConfig(watchdog_ms=300), heartbeat_period_s=0.1)
-    thread = threading.Thread(target=runner.run, kwargs={"max_seconds": 30.0, "stop": stop}, daemon=True)
+    listener = zenoh.open(build_config(ZenohOptions(listen=(f"tcp/127.0.0.1:{port}",))))
+    got: list = []
+    sub = listener.declare_subscriber("penalty/**", lambda s: got.append((str(s.key_expr), s.priority,
+                                                                          s.congestion_control)))
     try:
-        assert body.wait_for_peers(5.0) and body.wait_for_subscriber(Channel.OBS, 5.0)
-        thread.start()
-        _wait_for(lambda cs: len(cs) >= 2, 3.0, body)                 # safe commands while no frames
-        commands = _stream(body, frame, 1.0)
-        live = [c for c in commands if c.flags == 0]
-        assert len(live) >= 5, commands
-        assert all(c.action == expected for c in live)
-        assert 0.0 < live[-1].confidence <= 1.0
-        # frames stop: within watchdog + one tick the runner falls back to defer and says so
-        stopped = time.monotonic()
-        tripped = _wait_for(lambda cs: any(c.flags & FLAG_WATCHDOG for c in cs), 2.0, body)
-        assert time.monotonic() - stopped < 0.3 + 0.1 + 0.6         # timeout + one tick + slack
-        assert next(c for c in tripped if c.flags & FLAG_WATCHDOG).action == policy.manifest.safe_action
-        time.sleep(0.25)
-        assert body.last_heartbeat is not None and body.last_heartbeat.state == STATE_WATCHDOG
-        assert body.last_heartbeat.watchdog_trips == 1
-        # frames resume, then the e-stop latches despite them
-        assert any(c.flags == 0 for c in _stream(body, frame, 0.5))
-        body.send_estop()
-        _wait_for(lambda cs: any(c.flags & FLAG_ESTOP for c in cs), 2.0, body)
-        after = _stream(body, frame, 0.4)
-        assert after and all(c.flags & FLAG_ESTOP and c.safe for c in after)
-        assert runner_side.rejected_total == 0 and body.rejected_total == 0
+        with ZenohBridge(build_config(ZenohOptions(listen=(f"tcp/127.0.0.1:{free_port()}",),
+                                                   connect=(f"tcp/127.0.0.1:{port}",)))) as op:
+            assert op.wait_for_subscriber("go2", Channel.ESTOP, 10.0)
+            op.send_estop("go2")
+            op.send("go2", Channel.HEARTBEAT, [0.0] * 7)
+            end = time.monotonic() + 5
+            while len(got) < 2 and time.monotonic() < end:
+                time.sleep(0.02)
+        prio = {k: p for k, p, _ in got}
+        assert prio["penalty/go2/estop"] == zenoh.Priority.REAL_TIME
+        assert prio["penalty/go2/heartbeat"] != zenoh.Priority.REAL_TIME
+        assert dict((k, c) for k, _, c in got)["penalty/go2/estop"] == zenoh.CongestionControl.BLOCK
+        assert QOS[Channel.ESTOP] == ("BLOCK", "REAL_TIME")
     finally:
-        stop.set()
-        thread.join(5.0)
-        body.close()
-        runner_side.close()
-    assert not thread.is_alive()
-
-
-def test_cli_runner_subprocess_round_trip(make_bundle, keys, free_port):
-    bundle_path = make_bundle()
-    policy = MlpPolicy(B.load_bundle(bundle_path, B.load_public_key(keys.public)))
-    frame, expected = _non_defer_frame(policy)
-    body_port, runner_port = free_port(), free_port()
-    body = ZenohBridge("go2", BODY_CHANNELS, listen=[f"tcp/127.0.0.1:{body_port}"])
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "deploy.runner", "--bundle", str(bundle_path), "--pubkey", str(keys.public),
-         "--robot", "go2", "--zenoh-listen", f"tcp/127.0.0.1:{runner_port}",
-         "--connect", f"tcp/127.0.0.1:{body_port}", "--max-seconds", "4", "--status-period", "0.5"],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        _wait_for(lambda cs: len(cs) >= 1, 10.0, body)                # the runner is up and publishing
-        assert body.wait_for_subscriber(Channel.OBS, 5.0)
-        commands = _stream(body, frame, 1.0)
-        live = [c for c in commands if c.flags == 0]
-        assert len(live) >= 5 and all(c.action == expected for c in live), commands
-        out, err = proc.communicate(timeout=15)
-        assert proc.returncode == 0, err
-        assert "ready" in out and "stopped after" in out and "state=" in out
-        final = body.poll_commands()
-        assert final and final[-1].safe
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-        body.close()
+        sub.undeclare()
+        listener.close()
