@@ -12,6 +12,17 @@ Observations are histories of decision-rate frames, shape ``(history_len, frame_
 initiator's frames are delayed by ℓ (``timing.initiator_delay_s``). The responder's frames carry the frozen
 estimator's ŷ_t (K probabilities) in their last K columns when an estimator is configured.
 
+Decisions act through the skills as the bodies allow. A role *can act* while a new command could still
+change what its body does: the initiator until its foot first touches the ball (and while its skill is not
+:meth:`~swbc.core.SkillController.committed`), the responder while its skill is not committed (e.g. a dive
+in the air). A command issued while a role cannot act is not passed on (the body goes on with the command in
+force, the switch count ignores it). :meth:`PenaltyEnv.can_act` tells, each frame carries the own role's flag
+(columns ``INIT_CAN_ACT``, ``RESP_CAN_ACT``), and every ``infos[agent]`` carries ``can_act`` for the next decision, so that
+learners can mask those decisions out of the policy loss.
+
+A timeout (``timing.max_episode_s``, with the normalised time in every frame) is terminal with its reward,
+never a truncation.
+
 Scoring comes only from realized physics (see :mod:`actors.scoring`). ``snapshot()`` / ``restore()`` capture
 MuJoCo's integration state, both controllers' internal state, the episode bookkeeping and the RNG, so that
 a restored episode continues bit-identically.
@@ -37,8 +48,10 @@ from swbc.robots import g1, go2
 from swbc.scene import build_scene, place_robot
 
 AGENTS = ("initiator", "responder")
-INIT_FRAME_DIM = 20
-RESP_FRAME_BASE_DIM = 27
+INIT_FRAME_DIM = 21
+RESP_FRAME_BASE_DIM = 30
+INIT_CAN_ACT = INIT_FRAME_DIM - 1          # frame column: the role can act (1.0) or not (0.0)
+RESP_CAN_ACT = RESP_FRAME_BASE_DIM - 1
 SHOOTER_FALL_HEIGHT = 0.45   # pelvis below this before contact: the shooter has fallen
 KEEPER_FALL_UP = 0.3         # base z-axis up-component below this: the keeper has fallen
 # Step physics one by one while a sole centre is this close to the ball: contact needs ~0.2 m (ball radius +
@@ -95,7 +108,9 @@ class EpisodeState:
     assist_angular: dict[str, float] = field(default_factory=lambda: {"g1": 0.0, "go2": 0.0})
     shooter_cmd: ShooterCommand = field(default_factory=lambda: ShooterCommand(0.0))
     keeper_cmd: KeeperCommand = field(default_factory=lambda: KeeperCommand("defer"))
-    switches: int = 0
+    switches: int = 0                               # aim changes the shooter's body could still act on
+    keeper_contact_y: float = math.nan              # Go2 base lateral position at the first foot–ball contact
+    keeper_contact_vy: float = math.nan             # ... and its lateral velocity
     init_frames: list[np.ndarray] = field(default_factory=list)
     resp_frames: list[np.ndarray] = field(default_factory=list)
     log: list[DecisionRecord] = field(default_factory=list)
@@ -132,6 +147,8 @@ class EpisodeResult:
     decisions: int
     switches: int
     keeper_fell: bool
+    keeper_contact_y: float              # Go2 base lateral position (m) and velocity (m/s) at the first
+    keeper_contact_vy: float             # foot–ball contact (NaN without contact)
     assist_impulse_g1: float             # ∫ |assist force| dt over the episode (N·s)
     assist_impulse_go2: float
     assist_angular_impulse_g1: float     # ∫ |assist torque| dt over the episode (N·m·s)
@@ -157,6 +174,11 @@ class PenaltyEnv(ParallelEnv):
         self.shooter = shooter or default_shooter
         self.keeper = keeper or default_keeper
         self.estimator = estimator
+        shape = getattr(estimator, "obs_shape", None)
+        if shape is not None and tuple(shape) != (cfg.timing.history_len, RESP_FRAME_BASE_DIM):
+            raise ValueError(f"the intent estimator reads histories of shape {tuple(shape)}, this env gives "
+                             f"({cfg.timing.history_len}, {RESP_FRAME_BASE_DIM}); retrain it with "
+                             "`python -m learners.estimator`")
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
         t = cfg.timing
@@ -211,7 +233,14 @@ class PenaltyEnv(ParallelEnv):
         self.keeper.set_command(self.state.keeper_cmd)
         self.agents = list(AGENTS)
         self._append_frames()
-        return self._observations(), {a: {} for a in AGENTS}
+        acts = self.can_act()
+        return self._observations(), {a: {"can_act": acts[a]} for a in AGENTS}
+
+    def can_act(self) -> dict[str, bool]:
+        """Whether a command issued now could still change what each role's body does (module docstring)."""
+        st = self.state
+        return {"initiator": not (st.launched or st.contact_active or self.shooter.committed()),
+                "responder": not self.keeper.committed()}
 
     def step(self, actions: dict[str, int]):
         """One strategic decision from discrete actions (see the module docstring)."""
@@ -230,12 +259,13 @@ class PenaltyEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset()")
         st = self.state
-        if shooter_cmd is not None:
+        acts = self.can_act()
+        if shooter_cmd is not None and acts["initiator"]:
             self.shooter.set_command(shooter_cmd)
             if shooter_cmd.target_y != st.shooter_cmd.target_y:
                 st.switches += 1 if st.decision > 0 else 0
             st.shooter_cmd = shooter_cmd
-        if keeper_cmd is not None:
+        if keeper_cmd is not None and acts["responder"]:
             self.keeper.set_command(keeper_cmd)
             st.keeper_cmd = keeper_cmd
         st.log.append(self._record())
@@ -245,14 +275,18 @@ class PenaltyEnv(ParallelEnv):
                 break
         st.decision += 1
         if not st.done and st.decision >= self.cfg.timing.max_decisions:
-            self._finish("timeout", truncated=True)
+            self._finish("timeout")     # terminal: the time limit is part of the game and in every frame
         self._append_frames()
         obs = self._observations()
         r = scoring.responder_reward(st.outcome) if st.done else 0.0
         rewards = {"initiator": -r, "responder": r}
         term = {a: st.done and not st.truncated for a in AGENTS}
         trunc = {a: st.truncated for a in AGENTS}
-        infos = {a: ({"outcome": st.outcome, "side": st.side} if st.done else {}) for a in AGENTS}
+        acts = self.can_act()
+        infos: dict[str, dict] = {a: {"can_act": acts[a]} for a in AGENTS}
+        if st.done:
+            for a in AGENTS:
+                infos[a].update(outcome=st.outcome, side=st.side)
         if st.done:
             self.agents = []
         return obs, rewards, term, trunc, infos
@@ -321,6 +355,7 @@ class PenaltyEnv(ParallelEnv):
             if touch_g1 and not st.contact_active:
                 st.contact_active = True
                 st.t_contact = t0
+                self._keeper_at_contact()
             elif st.contact_active and not touch_g1:
                 st.contact_active = False
                 st.launched = True
@@ -337,6 +372,11 @@ class PenaltyEnv(ParallelEnv):
                 st.crossing = (cross.y, cross.z)
                 st.side = scoring.classify(cross.y, cross.z, self.cfg.pitch)
             self._finish("save")
+
+    def _keeper_at_contact(self) -> None:
+        d, st, go = self.data, self.state, self.scene.go2
+        st.keeper_contact_y = float(d.qpos[go.qpos_adr[1]])
+        st.keeper_contact_vy = float(d.qvel[go.dof_adr[1]])
 
     def _launch(self) -> None:
         """End of the first foot–ball contact: apply the launch protocol (β) to the ball."""
@@ -417,13 +457,17 @@ class PenaltyEnv(ParallelEnv):
         yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
         kp = d.qpos[sc.go2.qpos_adr[:2]] - np.array([self.cfg.pitch.goal_distance, 0.0])
         kv = d.qvel[sc.go2.dof_adr[:2]]
+        # the keeper's own body: base height and the up-component of its z axis (standing, diving, down)
+        k_body = [float(d.qpos[sc.go2.qpos_adr[2]]), float(d.xmat[sc.go2.root_body].reshape(3, 3)[2, 2])]
         tn = d.time / self.cfg.timing.max_episode_s
+        acts = self.can_act()
         init = np.concatenate([[tn], ball_p, ball_v, pel - ball_p, pel_v, [math.cos(yaw), math.sin(yaw)],
-                               kp, kv, [st.shooter_cmd.target_y]])
+                               kp, kv, [st.shooter_cmd.target_y, float(acts["initiator"])]])
         feet = d.geom_xpos[self._foot_geoms] - ball_p
         kmode = 0.0 if st.keeper_cmd.mode == "defer" else 1.0
         resp = np.concatenate([[tn], ball_p, ball_v, pel, pel_v, feet[0], feet[1],
-                               [math.cos(yaw), math.sin(yaw)], kp, kv, [kmode, st.keeper_cmd.target_y]])
+                               [math.cos(yaw), math.sin(yaw)], kp, kv, k_body,
+                               [kmode, st.keeper_cmd.target_y, float(acts["responder"])]])
         st.init_frames.append(init)
         if self.estimator is not None:
             st.resp_frames.append(np.concatenate([resp, np.zeros(self._k)]))
@@ -478,7 +522,8 @@ class PenaltyEnv(ParallelEnv):
             seed=st.seed, beta=self.cfg.launch.beta, outcome=st.outcome, side=st.side, crossing_y=cy,
             crossing_z=cz, ball_speed=st.launch_speed, contact_speed=st.contact_speed, t_contact=st.t_contact,
             t_cross=st.t_cross, t_block=st.t_block, sim_steps=st.sim_steps, decisions=st.decision,
-            switches=st.switches, keeper_fell=st.keeper_fell, assist_impulse_g1=st.assist_impulse["g1"],
+            switches=st.switches, keeper_fell=st.keeper_fell, keeper_contact_y=st.keeper_contact_y,
+            keeper_contact_vy=st.keeper_contact_vy, assist_impulse_g1=st.assist_impulse["g1"],
             assist_impulse_go2=st.assist_impulse["go2"], assist_angular_impulse_g1=st.assist_angular["g1"],
             assist_angular_impulse_go2=st.assist_angular["go2"], max_torque_ratio=st.max_torque_ratio)
 
@@ -488,6 +533,7 @@ class PenaltyEnv(ParallelEnv):
         d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3] = velocity
         st.launched = True
         st.t_contact = st.t_contact_end = float(d.time)
+        self._keeper_at_contact()
         st.contact_speed = st.launch_speed = float(np.linalg.norm(velocity))
 
 

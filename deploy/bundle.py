@@ -381,6 +381,7 @@ _INITIATOR_FIELDS = (
     "t_norm", "ball_x", "ball_y", "ball_z", "ball_vx", "ball_vy", "ball_vz",
     "pelvis_rel_ball_x", "pelvis_rel_ball_y", "pelvis_rel_ball_z", "pelvis_vx", "pelvis_vy", "pelvis_vz",
     "yaw_cos", "yaw_sin", "keeper_rel_goal_x", "keeper_rel_goal_y", "keeper_vx", "keeper_vy", "aim_target_y",
+    "can_act",
 )
 _RESPONDER_FIELDS = (
     "t_norm", "ball_x", "ball_y", "ball_z", "ball_vx", "ball_vy", "ball_vz",
@@ -388,7 +389,7 @@ _RESPONDER_FIELDS = (
     "left_foot_rel_ball_x", "left_foot_rel_ball_y", "left_foot_rel_ball_z",
     "right_foot_rel_ball_x", "right_foot_rel_ball_y", "right_foot_rel_ball_z",
     "shooter_yaw_cos", "shooter_yaw_sin", "keeper_rel_goal_x", "keeper_rel_goal_y", "keeper_vx", "keeper_vy",
-    "keeper_mode", "keeper_target_y",
+    "keeper_z", "keeper_up_z", "keeper_mode", "keeper_target_y", "can_act",
 )
 
 

@@ -123,3 +123,86 @@ def test_bad_actions_rejected(env):
         env.step({"initiator": 5, "responder": 0})
     with pytest.raises(ValueError):
         env.step({"initiator": 0, "responder": -1})
+
+
+# ----------------------------------------------------------------------------------------------- acting
+def test_timeout_is_terminal_with_its_reward_once(hold_cfg):
+    """A timeout ends the episode as a terminal step carrying +5 for the responder, never also a truncation
+    (which the learner would bootstrap on top of the reward)."""
+    import dataclasses
+
+    cfg = dataclasses.replace(hold_cfg, timing=dataclasses.replace(hold_cfg.timing, max_episode_s=0.5))
+    env = PenaltyEnv(cfg)
+    env.reset(seed=0)
+    total, steps, ends = 0.0, 0, []
+    while env.agents:
+        _, rew, term, trunc, info = env.step({"initiator": 0, "responder": 0})
+        total += rew["responder"]
+        steps += 1
+        ends.append((term["responder"], trunc["responder"]))
+    assert env.result().outcome == "timeout" and steps == cfg.timing.max_decisions
+    assert total == 5.0
+    assert ends[-1] == (True, False) and all(e == (False, False) for e in ends[:-1])
+    assert info["responder"]["outcome"] == "timeout"
+
+
+class CommittedHold:
+    """A keeper skill wrapper whose committed() the test switches on and off (a fake ballistic dive)."""
+
+    def __init__(self, inner):
+        self.inner, self.commands, self.on = inner, [], False
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def set_command(self, command):
+        self.commands.append(command)
+        self.inner.set_command(command)
+
+    def committed(self):
+        return self.on
+
+
+def test_committed_keeper_drops_commands_flags_them_and_says_so(hold_cfg):
+    """While the keeper's skill is committed, commands are not passed on, the observation's can-act column is 0
+    and infos carry can_act False; outside that window every decision acts."""
+    from actors.env import RESP_CAN_ACT
+    from swbc.factory import make_skills
+
+    probe = PenaltyEnv(hold_cfg)
+    _, keeper = make_skills(hold_cfg, probe.scene)
+    fake = CommittedHold(keeper)
+    env = PenaltyEnv(hold_cfg, keeper=fake)
+    obs, infos = env.reset(seed=0)
+    assert infos["responder"]["can_act"] and obs["responder"][-1, RESP_CAN_ACT] == 1.0
+    n0 = len(fake.commands)
+    env.step({"initiator": 0, "responder": 1})
+    assert len(fake.commands) == n0 + 1
+    fake.on = True
+    obs, _, _, _, infos = env.step({"initiator": 0, "responder": 2})     # this one still acts (issued before)
+    assert not infos["responder"]["can_act"] and obs["responder"][-1, RESP_CAN_ACT] == 0.0
+    before = len(fake.commands)
+    env.step({"initiator": 0, "responder": 0})                          # issued while committed: dropped
+    assert len(fake.commands) == before and env.state.keeper_cmd.mode == "cover"
+    fake.on = False
+    env.step({"initiator": 0, "responder": 0})
+    assert len(fake.commands) == before + 1 and env.state.keeper_cmd.mode == "defer"
+
+
+def test_shooter_cannot_act_after_contact(hold_cfg):
+    """After the ball is struck the shooter's commands do nothing: not passed on, not counted as switches."""
+    from actors.env import INIT_CAN_ACT
+
+    env = PenaltyEnv(hold_cfg)
+    env.reset(seed=0)
+    env.step({"initiator": 0, "responder": 0})
+    env.step({"initiator": 1, "responder": 0})
+    assert env.state.switches == 1 and env.can_act()["initiator"]
+    env.launch_ball(np.array([0.5, 0.0, 0.0]))          # a slow scripted kick: the episode goes on
+    assert not env.can_act()["initiator"]
+    env.step({"initiator": 0, "responder": 0})
+    obs, *_, infos = env.step({"initiator": 0, "responder": 0})
+    assert env.state.switches == 1 and env.state.shooter_cmd.target_y == hold_cfg.pitch.region_centers[1]
+    assert not infos["initiator"]["can_act"]
+    assert obs["initiator"][-1, INIT_CAN_ACT] == 0.0           # (delayed by ℓ = one decision)
+    assert env.state.log[-1].shooter_target == hold_cfg.pitch.region_centers[1]
