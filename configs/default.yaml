@@ -14,7 +14,6 @@ learner:
   lr_schedule: linear
   entropy_coef: 0.003
   hidden: [64, 64]
-  responder_defer_bias: 3.0   # exploration prior: the first responder defers with p ≈ 0.9 per decision
   epochs: 8
   minibatches: 4
 league:

@@ -14,7 +14,6 @@ learner:
   lr_schedule: linear
   entropy_coef: 0.01
   hidden: [128, 128]
-  responder_defer_bias: 3.0   # exploration prior: the first responder defers with p ≈ 0.9 per decision
   epochs: 4
   minibatches: 8
 league:

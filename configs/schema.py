@@ -196,10 +196,6 @@ class LearnerConfig:
     epochs: int = _f(4, "optimisation epochs per batch")
     minibatches: int = _f(4, "minibatches per epoch")
     hidden: tuple[int, ...] = _f((64, 64), "MLP hidden sizes")
-    responder_defer_bias: float = _f(0.0, "initial logit bias of the responder's defer action (an exploration "
-                                          "prior): a uniform first policy covers at nearly every decision, so "
-                                          "it almost never defers until the kick is readable; +3 defers with "
-                                          "p ≈ 0.9 per decision")
     normalize_obs: bool = _f(True, "running observation normalisation")
     normalize_adv: bool = _f(True, "per-batch advantage normalisation")
     estimator_hidden: tuple[int, ...] = _f((64, 64), "intent-estimator f_ω MLP hidden sizes")
@@ -217,6 +213,20 @@ class LearnerConfig:
     estimator_samples: Literal["pre_contact", "all"] = _f(
         "pre_contact", "which decisions give estimator samples: pre_contact (decided before the first "
         "foot-ball contact) or all (every decision until the episode ends)")
+    # --- value scale, entropy schedule, where the learners run (issue 10)
+    value_norm: bool = _f(True, "normalise value targets by the running return statistics, keeping the critic's "
+                                "outputs through each change (PopArt); value_clip is then a fraction of the "
+                                "return std instead of an absolute amount against ±5 returns")
+    entropy_coef_end: float | None = _f(None, "entropy coefficient at the last update, reached linearly from "
+                                              "entropy_coef (null: constant)")
+    explore_logit_std: float = _f(0.0, "temporally consistent exploration: std of a random offset added to each "
+                                       "action's logit of the learning policy, drawn once per training episode "
+                                       "(so some episodes are patient, some eager) and stored with the batch; it "
+                                       "decays linearly to 0 over the run (0: per-step sampling only)")
+    placement: Literal["driver", "actor"] = _f(
+        "driver", "where the two PPO learners run: driver (in the league process) or actor (one Ray actor per "
+        "role, fed trajectory chunks straight from the workers; with --local they stay in-process)")
+    device: str = _f("cpu", "torch device of the learner updates: cpu, cuda or cuda:N")
 
     def __post_init__(self) -> None:
         check(0 < self.lr < 1, "lr", "must be in (0, 1)")
@@ -225,8 +235,11 @@ class LearnerConfig:
         check(0 < self.clip < 1, "clip", "must be in (0, 1)")
         check(self.value_clip >= 0, "value_clip", "must be >= 0")
         check(self.entropy_coef >= 0, "entropy_coef", "must be >= 0")
-        check(math.isfinite(self.responder_defer_bias) and abs(self.responder_defer_bias) <= 20,
-              "responder_defer_bias", "must be a finite logit within ±20")
+        check(0 <= self.explore_logit_std <= 10, "explore_logit_std", "must be in [0, 10]")
+        check(self.entropy_coef_end is None or self.entropy_coef_end >= 0, "entropy_coef_end", "must be >= 0")
+        check(self.device == "cpu" or self.device == "cuda" or (self.device.startswith("cuda:")
+                                                               and self.device[5:].isdigit()),
+              "device", f"must be cpu, cuda or cuda:N, got {self.device!r}")
         check(self.epochs >= 1, "epochs", "must be >= 1")
         check(self.minibatches >= 1, "minibatches", "must be >= 1")
         check(len(self.hidden) >= 1 and all(h > 0 for h in self.hidden), "hidden", "needs positive sizes")
@@ -257,6 +270,17 @@ class LeagueConfig:
     episodes_per_iter: int = _f(16, "training episodes per role per iteration, split over the workers "
                                 "(each worker streams its share as one chunk of whole episodes)")
     keep_checkpoints: int = _f(3, "complete checkpoints kept in checkpoints/")
+    # --- payoff uncertainty, physical traces, exploitability (issue 10)
+    max_cell_halfwidth: float = _f(0.2, "a payoff cell whose Jeffreys 95 % interval is wider than this "
+                                        "(half-width, save-rate units) is played eval_episodes more before "
+                                        "the meta-solve, until none is (1 turns re-play off)")
+    max_cell_episodes: int = _f(64, "no payoff cell is played more than this many episodes by re-play")
+    trace_episodes: int = _f(12, "evaluation episodes of the newest initiator against the newest responder "
+                                 "each iteration, for the physical-trace metrics (0: none)")
+    exploit_iterations: int = _f(8, "PPO iterations of each fresh best response when the run measures the "
+                                    "exploitability of its first and last meta-strategy (0: not measured)")
+    exploit_episodes: int = _f(48, "evaluation episodes of each best response against the frozen "
+                                   "meta-strategy (and of the meta-strategy against itself)")
 
     def __post_init__(self) -> None:
         check(self.iterations >= 1, "iterations", "must be >= 1")
@@ -267,6 +291,11 @@ class LeagueConfig:
         check(self.record_eval >= 0, "record_eval", "must be >= 0")
         check(self.episodes_per_iter >= 1, "episodes_per_iter", "must be >= 1")
         check(self.keep_checkpoints >= 1, "keep_checkpoints", "must be >= 1")
+        check(0 < self.max_cell_halfwidth <= 1, "max_cell_halfwidth", "must be in (0, 1]")
+        check(self.max_cell_episodes >= self.eval_episodes, "max_cell_episodes", "must be >= eval_episodes")
+        check(self.trace_episodes >= 0, "trace_episodes", "must be >= 0")
+        check(self.exploit_iterations >= 0, "exploit_iterations", "must be >= 0")
+        check(self.exploit_episodes >= 1, "exploit_episodes", "must be >= 1")
 
 
 @dataclass(frozen=True)

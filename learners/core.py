@@ -91,8 +91,12 @@ class GamePolicy(ABC):
     """A game-level policy π^game(c | h): maps batched observation histories to discrete strategic actions.
 
     Learned policies (:class:`learners.ppo.TorchPolicy`) and scripted ones implement the same call; a
-    scripted policy returns zeros for ``logp`` and ``value`` where it has none.
+    scripted policy returns zeros for ``logp`` and ``value`` where it has none. A policy with per-episode
+    state (a scripted shooter's aim) resets it in :meth:`begin_episode`, called at every episode start.
     """
+
+    def begin_episode(self, rng: np.random.Generator) -> None:  # noqa: B027 - optional hook, stateless default
+        """Start an episode (draws from ``rng`` only if the policy has per-episode state)."""
 
     @abstractmethod
     def act(self, obs_history: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

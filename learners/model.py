@@ -135,9 +135,13 @@ class ActorCritic(nn.Module):
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         return self.critic(self._flat(obs)).squeeze(-1)
 
-    def evaluate(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(log π(actions | obs), entropy, value), each [B] — what the PPO loss needs."""
+    def evaluate(self, obs: torch.Tensor, actions: torch.Tensor, logit_offsets: torch.Tensor | None = None
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(log π(actions | obs), entropy, value), each [B] — what the PPO loss needs. ``logit_offsets``
+        [B, n_actions] are added to the logits first (the behaviour policy's exploration offsets)."""
         logits, value = self.forward(obs)
+        if logit_offsets is not None and logit_offsets.shape[-1]:
+            logits = logits + logit_offsets
         dist = Categorical(logits=logits)
         return dist.log_prob(actions), dist.entropy(), value
 

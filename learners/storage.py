@@ -7,6 +7,14 @@ step. Episodes may end anywhere inside a segment (``dones``) and a segment may s
 was full); GAE never links step ``t`` to step ``t + 1`` across either boundary. Because every segment carries
 its own end marker, concatenating chunks is plain array concatenation.
 
+Masks. ``mask[t]`` is False where the decision could not act on the body (the shooter after ball contact,
+a keeper in a committed dive; see :meth:`actors.env.PenaltyEnv.can_act`). Such steps still carry rewards
+and values through GAE, but the learner leaves them out of the policy loss and the entropy bonus.
+
+Exploration offsets. ``logit_offsets[t]`` (float32 [N, A], default 0) is what the behaviour policy added to
+its logits at step t (a per-episode exploration draw, see :class:`configs.schema.LearnerConfig`); the learner
+adds the same offsets when it recomputes log-probabilities, so the importance ratio compares like with like.
+
 Bootstrapping. Where the return must continue past the data (a segment that stops mid-episode, or an
 episode cut by a time limit, ``truncated``), the value of the following observation is read from
 ``bootstrap_values[t]``. A true terminal (``dones & ~truncated``) bootstraps with 0. Elsewhere
@@ -21,7 +29,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 _FLOAT_FIELDS = ("logp", "values", "rewards", "bootstrap_values")
-_BOOL_FIELDS = ("dones", "truncated", "segment_ends")
+_BOOL_FIELDS = ("dones", "truncated", "segment_ends", "mask")
 
 
 @dataclass(frozen=True)
@@ -40,6 +48,10 @@ class TrajectoryBatch:
       batch must be one.
     - ``bootstrap_values`` float32 [N]: V(next obs), used where ``truncated`` or where a segment ends
       without ``dones``; ignored elsewhere.
+    - ``mask`` bool [N]: the action could act on the body (default: all True); False steps are left out of
+      the policy loss.
+    - ``logit_offsets`` float32 [N, A]: exploration offsets the behaviour policy added to its logits
+      (default: none, a [N, 0] array).
     """
 
     obs: np.ndarray
@@ -51,6 +63,8 @@ class TrajectoryBatch:
     truncated: np.ndarray
     segment_ends: np.ndarray
     bootstrap_values: np.ndarray
+    mask: np.ndarray | None = None
+    logit_offsets: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         obs = np.ascontiguousarray(self.obs, dtype=np.float32)
@@ -68,6 +82,13 @@ class TrajectoryBatch:
             if arr.shape != (n,):
                 raise ValueError(f"TrajectoryBatch.{name} must have shape ({n},), got {arr.shape}")
             object.__setattr__(self, name, arr)
+        if self.mask is None:
+            object.__setattr__(self, "mask", np.ones(n, dtype=bool))
+        off = np.zeros((n, 0), np.float32) if self.logit_offsets is None else self.logit_offsets
+        off = np.ascontiguousarray(off, dtype=np.float32)
+        if off.ndim != 2 or off.shape[0] != n:
+            raise ValueError(f"TrajectoryBatch.logit_offsets must be [{n}, n_actions], got {off.shape}")
+        object.__setattr__(self, "logit_offsets", off)
         for name in _BOOL_FIELDS:
             arr = np.ascontiguousarray(getattr(self, name))
             if arr.shape != (n,):
@@ -98,7 +119,14 @@ class TrajectoryBatch:
         shapes = {c.obs_shape for c in chunks}
         if len(shapes) != 1:
             raise ValueError(f"TrajectoryBatch.concatenate: chunks disagree on obs shape: {sorted(shapes)}")
-        return cls(**{f.name: np.concatenate([getattr(c, f.name) for c in chunks]) for f in fields(cls)})
+        width = max(c.logit_offsets.shape[1] for c in chunks)
+        offsets = [c.logit_offsets if c.logit_offsets.shape[1] == width else np.zeros((len(c), width), np.float32)
+                   for c in chunks]
+        if any(c.logit_offsets.shape[1] not in (0, width) for c in chunks):
+            raise ValueError("TrajectoryBatch.concatenate: chunks disagree on the logit-offset width")
+        data = {f.name: np.concatenate([getattr(c, f.name) for c in chunks]) for f in fields(cls)
+                if f.name != "logit_offsets"}
+        return cls(**data, logit_offsets=np.concatenate(offsets))
 
 
 def compute_gae(batch: TrajectoryBatch, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
@@ -158,6 +186,7 @@ class RolloutBuffer:
         self._floats = {name: np.zeros((t, e), dtype=np.float32) for name in _FLOAT_FIELDS}
         self._dones = np.zeros((t, e), dtype=bool)
         self._truncated = np.zeros((t, e), dtype=bool)
+        self._mask = np.ones((t, e), dtype=bool)
         self.step = 0
 
     @property
@@ -166,8 +195,9 @@ class RolloutBuffer:
 
     def add(self, obs: np.ndarray, actions: np.ndarray, logp: np.ndarray, values: np.ndarray,
             rewards: np.ndarray, dones: np.ndarray, truncated: np.ndarray | None = None,
-            bootstrap_values: np.ndarray | None = None) -> None:
-        """Store one decision step of every env. ``truncated``/``bootstrap_values`` default to none/0."""
+            bootstrap_values: np.ndarray | None = None, mask: np.ndarray | None = None) -> None:
+        """Store one decision step of every env. ``truncated``/``bootstrap_values``/``mask`` default to
+        none/0/all."""
         if self.full:
             raise RuntimeError(f"RolloutBuffer is full ({self.capacity} steps); call to_batch() and clear()")
         e = self.num_envs
@@ -184,6 +214,7 @@ class RolloutBuffer:
         self._truncated[t] = False if truncated is None else np.asarray(truncated).reshape(e)
         self._floats["bootstrap_values"][t] = 0.0 if bootstrap_values is None else np.asarray(
             bootstrap_values).reshape(e)
+        self._mask[t] = True if mask is None else np.asarray(mask).reshape(e)
         self.step += 1
 
     def to_batch(self, last_values: np.ndarray) -> TrajectoryBatch:
@@ -206,7 +237,7 @@ class RolloutBuffer:
             logp=env_major(self._floats["logp"]), values=env_major(self._floats["values"]),
             rewards=env_major(self._floats["rewards"]), dones=env_major(self._dones),
             truncated=env_major(self._truncated), segment_ends=env_major(seg),
-            bootstrap_values=env_major(boot),
+            bootstrap_values=env_major(boot), mask=env_major(self._mask),
         )
 
     def clear(self) -> None:

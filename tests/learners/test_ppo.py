@@ -97,7 +97,7 @@ def test_clip_fraction_rises_with_aggressive_updates():
 
 
 def test_grad_norm_metric_is_the_pre_clip_norm():
-    cfg = dataclasses.replace(CFG, epochs=1, minibatches=1, max_grad_norm=1e-3, value_clip=0.0)
+    cfg = dataclasses.replace(CFG, epochs=1, minibatches=1, max_grad_norm=1e-3, value_clip=0.0, value_norm=False)
     learner = PPOLearner(SPEC, cfg, total_updates=10, seed=0)
     batch = bandit_batch(TorchPolicy(SPEC, learner.weights()), np.random.default_rng(0))
     reference = PPOLearner(SPEC, cfg, total_updates=10, seed=0)
@@ -142,7 +142,8 @@ def test_weights_versioned_read_only_and_policy_matches_model():
     with torch.no_grad():
         logits, value = learner.model(torch.from_numpy(learner.normalizer.normalize(obs)))
     np.testing.assert_allclose(policy.probs(obs), torch.softmax(logits, -1).numpy(), rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(policy.value(obs), value.numpy(), rtol=1e-5, atol=1e-6)
+    mu, sd = learner.returns.mean[0], np.sqrt(learner.returns.var[0] + learner.returns.eps)   # value_norm
+    np.testing.assert_allclose(policy.value(obs), value.numpy() * sd + mu, rtol=1e-5, atol=1e-5)
 
 
 def test_no_obs_normalisation_ships_no_normaliser():
@@ -217,25 +218,121 @@ def test_observation_normaliser():
         norm.update(np.zeros((2, 4)))
 
 
-def test_bias_action_sets_the_initial_preference_and_travels_with_the_weights():
-    learner = PPOLearner(SPEC, CFG, total_updates=1, seed=0)
-    learner.bias_action(0, 3.0)
-    obs = np.random.default_rng(0).normal(size=(256, *SPEC.obs_shape)).astype(np.float32)
-    p = TorchPolicy(SPEC, learner.weights()).probs(obs)[:, 0]
-    want = np.exp(3.0) / (np.exp(3.0) + 2.0)              # the other two logits start near 0 (gain 0.01)
-    assert abs(float(p.mean()) - want) < 0.03
-    with pytest.raises(ValueError, match="action must be in"):
-        learner.bias_action(3, 1.0)
+def _masked_batch(rng: np.random.Generator, policy: TorchPolicy, n: int = 96) -> TrajectoryBatch:
+    batch = bandit_batch(policy, rng, n)
+    mask = rng.random(n) < 0.6
+    return dataclasses.replace(batch, mask=mask)
 
 
-def test_league_trainer_applies_the_responder_defer_bias():
-    from configs.loader import load
-    from configs.schema import RunConfig
-    from league.trainer import LeagueTrainer
+def test_masked_decisions_leave_the_loss_unchanged():
+    """Actions and log-probabilities at masked steps (decisions that could not act on the body) do not move
+    the update: two batches that differ only there give bitwise the same parameters."""
+    learner_a = PPOLearner(SPEC, CFG, total_updates=3, seed=0)
+    learner_b = PPOLearner(SPEC, CFG, total_updates=3, seed=0)
+    rng = np.random.default_rng(5)
+    batch = _masked_batch(rng, TorchPolicy(SPEC, learner_a.weights()))
+    off = ~batch.mask
+    assert off.sum() > 10 and batch.mask.sum() > 10
+    scrambled = batch.actions.copy()
+    scrambled[off] = (scrambled[off] + 1 + rng.integers(0, 2, off.sum())) % SPEC.n_actions
+    logp = batch.logp.copy()
+    logp[off] = rng.normal(-1.0, 0.5, off.sum())
+    other = dataclasses.replace(batch, actions=scrambled, logp=logp)
+    for _ in range(2):
+        ma, mb = learner_a.update(batch), learner_b.update(other)
+        assert ma == mb
+    for (name, pa), pb in zip(learner_a.model.state_dict().items(), learner_b.model.state_dict().values(),
+                              strict=True):
+        assert torch.equal(pa, pb), name
+    # ... while the same scrambling on acting steps changes the update
+    learner_c = PPOLearner(SPEC, CFG, total_updates=3, seed=0)
+    acting = dataclasses.replace(batch, actions=np.where(batch.mask, (batch.actions + 1) % SPEC.n_actions,
+                                                         batch.actions))
+    learner_c.update(acting)
+    assert not torch.equal(learner_c.model.actor[-1].weight, PPOLearner(SPEC, CFG, 3, seed=0).model.actor[-1].weight)
+    assert ma["acting_share"] == pytest.approx(batch.mask.mean())
 
-    cfg = load(RunConfig, "configs/smoke.yaml", ["learner.responder_defer_bias=2.5"])
-    specs = {"initiator": PolicySpec(obs_shape=(2, 3), n_actions=2),
-             "responder": PolicySpec(obs_shape=(2, 3), n_actions=3)}
-    trainer = LeagueTrainer(cfg, specs, pool=None, group=None, counters=None)
-    assert float(trainer.learners["responder"].model.actor[-1].bias.detach()[0]) == 2.5
-    assert float(trainer.learners["initiator"].model.actor[-1].bias.detach().abs().max()) == 0.0
+
+def test_masked_steps_still_carry_the_value_targets():
+    """Masking keeps rewards and values in GAE: the critic learns from every step."""
+    cfg = dataclasses.replace(CFG, epochs=2)
+    a, b = PPOLearner(SPEC, cfg, 2, seed=0), PPOLearner(SPEC, cfg, 2, seed=0)
+    batch = _masked_batch(np.random.default_rng(1), TorchPolicy(SPEC, a.weights()))
+    a.update(batch)
+    b.update(dataclasses.replace(batch, rewards=batch.rewards + 1.0))
+    assert not torch.equal(a.model.critic[-1].bias, b.model.critic[-1].bias)
+
+
+def _value_batch(rng: np.random.Generator, n: int = 256) -> TrajectoryBatch:
+    """One-step episodes whose ±5 return is the sign of obs feature 0 (the penalty game's reward scale)."""
+    obs = rng.normal(size=(n, *SPEC.obs_shape)).astype(np.float32)
+    rewards = np.where(obs[:, -1, 0] > 0, 5.0, -5.0).astype(np.float32)
+    return TrajectoryBatch(obs=obs, actions=np.zeros(n, np.int64), logp=np.full(n, -np.log(3), np.float32),
+                           values=np.zeros(n, np.float32), rewards=rewards, dones=np.ones(n, bool),
+                           truncated=np.zeros(n, bool), segment_ends=np.ones(n, bool),
+                           bootstrap_values=np.zeros(n, np.float32))
+
+
+def test_value_clip_is_relative_to_the_return_scale():
+    """With ±5 returns an absolute value clip of 0.2 zeroes the value gradient of nearly every sample after a
+    first step; on the return scale (value_norm) the same clip is a fraction of the return std and the critic
+    fits the returns faster."""
+    errors = {}
+    for norm in (False, True):
+        rng = np.random.default_rng(0)
+        cfg = dataclasses.replace(CFG, value_norm=norm, value_clip=0.2, epochs=4, minibatches=4, lr=3e-3)
+        learner = PPOLearner(SPEC, cfg, total_updates=10, seed=0)
+        for _ in range(4):
+            batch = _value_batch(rng)
+            policy = TorchPolicy(SPEC, learner.weights())
+            learner.update(dataclasses.replace(batch, values=policy.value(batch.obs)))   # behaviour values
+        test = _value_batch(np.random.default_rng(99))
+        v = TorchPolicy(SPEC, learner.weights()).value(test.obs)
+        errors[norm] = float(np.mean(np.abs(v - test.rewards)))
+    assert errors[True] < 0.75 * errors[False], errors
+
+
+def test_value_statistics_keep_the_critic_outputs():
+    """Absorbing new return statistics rescales the critic's last layer so that its values, in return
+    units, are unchanged (PopArt); the policy read from the weights agrees with the learner."""
+    learner = PPOLearner(SPEC, CFG, total_updates=5, seed=0)
+    learner.update(_value_batch(np.random.default_rng(0)))
+    obs = np.random.default_rng(1).normal(size=(32, *SPEC.obs_shape)).astype(np.float32)
+    before = TorchPolicy(SPEC, learner.weights()).value(obs)
+    returns = np.random.default_rng(2).normal(3.0, 7.0, 500).astype(np.float32)
+    learner._rescale_returns(returns)
+    after = TorchPolicy(SPEC, learner.weights()).value(obs)
+    np.testing.assert_allclose(after, before, rtol=1e-4, atol=1e-4)
+    mu, sd = learner.returns.mean[0], np.sqrt(learner.returns.var[0])
+    assert abs(mu) > 0.1 and sd > 3.0           # the statistics did move
+
+
+def test_entropy_schedule():
+    from learners.ppo import scheduled_entropy
+
+    cfg = dataclasses.replace(CFG, entropy_coef=0.02, entropy_coef_end=0.0)
+    assert [scheduled_entropy(cfg, i, 5) for i in range(5)] == pytest.approx([0.02, 0.015, 0.01, 0.005, 0.0])
+    assert scheduled_entropy(dataclasses.replace(cfg, entropy_coef_end=None), 3, 5) == 0.02
+    learner = PPOLearner(SPEC, cfg, total_updates=2, seed=0)
+    coefs = [m["entropy_coef"] for m in train(learner, 2, seed=0)]
+    assert coefs == pytest.approx([0.02, 0.0])
+
+
+def test_per_row_generators_make_a_row_independent_of_its_batch():
+    """One random stream per env slot: a row's sampled action depends on its own generator only."""
+    spec = PolicySpec(obs_shape=(1, 2), n_actions=4, hidden=(8,))
+    policy = TorchPolicy(spec, PPOLearner(spec, CFG, total_updates=1, seed=0).weights())
+    obs = np.random.default_rng(0).normal(size=(6, 1, 2)).astype(np.float32)
+    alone = [policy.act(obs[i:i + 1], [np.random.default_rng(100 + i)])[0][0] for i in range(6)]
+    for _ in range(20):
+        together = policy.act(obs, [np.random.default_rng(100 + i) for i in range(6)])[0]
+        np.testing.assert_array_equal(together, alone)
+    with pytest.raises(ValueError, match="generators"):
+        policy.act(obs, [np.random.default_rng(0)])
+
+
+def test_learner_runs_on_the_configured_device():
+    learner = PPOLearner(SPEC, CFG, total_updates=1, seed=0, device="cpu")
+    assert next(learner.model.parameters()).device.type == "cpu"
+    train(learner, 1, seed=0)
+    assert all(v.device.type == "cpu" for v in learner.state_dict()["model"].values())
