@@ -19,9 +19,10 @@ Calling loop (what :class:`ProbePool` does, in-process or remotely)::
     job = BranchJob(key, state.snapshot, Plan.constant(ShooterCommand(-0.85)), probe_plan(cfg))
     outcome = worker.run(job)                           # restore, continue to the end, score
 
-The same class runs in-process and as a Ray actor (``ray.remote(ProbeWorker)``); :class:`ProbePool` fans
-job lists out over ``serial``, ``thread``, ``process`` (spawned) or ``ray`` workers and returns results
-in job order.
+The same class runs in-process and as a Ray actor; :class:`ProbePool` fans job lists out over ``serial``,
+``thread``, ``process`` (spawned) or ``ray`` workers of the one worker framework
+(:class:`actors.workers.WorkerGroup`, which the league's rollout workers use too) and returns results in
+job order.
 
 With ``dicmap.kick: scripted`` (for plumbing checks with a ``hold`` shooter) the worker itself launches
 the ball with :meth:`PenaltyEnv.launch_ball` at the first decision at or after ``scripted_contact_s``,
@@ -33,11 +34,8 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
-import queue
 import time
-from collections.abc import Callable, Hashable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -431,105 +429,51 @@ def _batches(n: int, size: int) -> list[range]:
     return [range(i, min(i + size, n)) for i in range(0, n, size)]
 
 
-_PROCESS_WORKER: ProbeWorker | None = None
-
-
-def _process_init(env_cfg: EnvConfig, cfg: DicMapConfig, factory: EnvFactory | None) -> None:
-    global _PROCESS_WORKER
-    _PROCESS_WORKER = ProbeWorker(env_cfg, cfg, factory)
-
-
-def _process_pid(linger_s: float) -> int:
-    time.sleep(linger_s)       # keep this process busy so that the next warm-up task goes to another one
-    return os.getpid()
-
-
-def _process_run(jobs: list[Job]) -> list[NominalEpisode | BranchOutcome]:
-    assert _PROCESS_WORKER is not None, "process worker not initialised"
-    return _PROCESS_WORKER.run_batch(jobs)
-
-
 class ProbePool:
-    """Fans probe jobs out over ``workers`` workers of kind ``backend`` and returns results in job order.
+    """Fans probe jobs out over ``workers`` :class:`ProbeWorker` of kind ``backend`` (the one worker framework,
+    :class:`actors.workers.WorkerGroup`) and returns results in job order.
 
-    ``serial`` runs in this process; ``thread`` keeps one env per thread (the skills' Python holds the GIL, so
-    threads barely speed up); ``process`` spawns processes (each builds its env once); ``ray`` starts ``ray.remote(ProbeWorker)`` actors (initialising a local Ray bound
-    to 127.0.0.1 with ``num_cpus = workers`` when Ray is not yet up; an initialised Ray is used as is). Use as a context manager, or call
-    :meth:`close`. ``env_factory`` (serial/thread, or a module-level function for process/ray) replaces
-    ``PenaltyEnv`` as the env constructor."""
+    ``serial`` runs one worker in this process; ``thread`` keeps one env per thread (the skills' Python holds
+    the GIL, so threads barely speed up); ``process`` spawns processes (each builds its env once); ``ray``
+    starts actors (initialising a local Ray bound to 127.0.0.1 with ``num_cpus = workers`` when Ray is not yet
+    up; an initialised Ray is used as is). Use as a context manager, or call :meth:`close`. ``env_factory``
+    (serial/thread, or a module-level function for process/ray) replaces ``PenaltyEnv`` as the env
+    constructor."""
 
     def __init__(self, env_cfg: EnvConfig, cfg: DicMapConfig, workers: int | None = None,
                  backend: str | None = None, env_factory: EnvFactory | None = None) -> None:
+        from actors.workers import BACKENDS, WorkerGroup, WorkerSpec, ensure_ray
+
         self.env_cfg = env_cfg
         self.cfg = cfg
         self.workers = int(workers or cfg.num_probe_workers)
         self.backend = backend or cfg.probe_backend
-        self.batch = cfg.jobs_per_batch
-        self._factory = env_factory
-        self._local: list[ProbeWorker] = []
-        self._executor: Any = None
-        self._actors: list[Any] = []
-        self._started_ray = False
-        self._start()
-
-    # ------------------------------------------------------------------ lifecycle
-    def _start(self) -> None:
-        if self.backend in ("serial", "thread"):
-            n = 1 if self.backend == "serial" else self.workers
-            self._local = [ProbeWorker(self.env_cfg, self.cfg, self._factory) for _ in range(n)]
-            if self.backend == "thread":
-                self._executor = ThreadPoolExecutor(max_workers=n)
-        elif self.backend == "process":
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            self._executor = ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=mp.get_context("spawn"), initializer=_process_init,
-                initargs=(self.env_cfg, self.cfg, self._factory))
-            self._warm_processes()
-        elif self.backend == "ray":
-            self._start_ray()
-        else:
+        if self.backend not in BACKENDS:
             raise ValueError(f"unknown probe backend {self.backend!r}")
+        self.batch = cfg.jobs_per_batch
+        self._started_ray = False
+        if self.backend == "ray":
+            import ray
 
-    def _warm_processes(self) -> None:
-        """Wait until every process has built its env (so that later timings exclude start-up)."""
-        seen: set[int] = set()
-        for _ in range(20):
-            seen |= set(self._executor.map(_process_pid, [0.2] * self.workers))
-            if len(seen) >= self.workers:
-                return
-
-    def _start_ray(self) -> None:
-        import ray
-
-        if not ray.is_initialized():
-            # address="local": never attach to some other `ray start` cluster found on this machine
-            ray.init(address="local", num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
-                     _node_ip_address="127.0.0.1", configure_logging=False)
-            self._started_ray = True
-        free = ray.available_resources().get("CPU", 0.0)
-        if free < self.workers:
-            raise RuntimeError(f"Ray has {free:g} free CPUs; the probe pool needs {self.workers} (one per actor)")
-        remote = ray.remote(num_cpus=1)(ProbeWorker)
-        self._actors = [remote.remote(self.env_cfg, self.cfg, self._factory) for _ in range(self.workers)]
-        ray.get([a.ready.remote() for a in self._actors], timeout=600)
+            self._started_ray = ensure_ray(self.workers)
+            free = ray.available_resources().get("CPU", 0.0)
+            if free < self.workers:
+                self.close()
+                raise RuntimeError(f"Ray has {free:g} free CPUs; the probe pool needs {self.workers} (one per actor)")
+        n = 1 if self.backend == "serial" else self.workers
+        self.group = WorkerGroup(WorkerSpec(ProbeWorker, (env_cfg, cfg, env_factory)), n, self.backend)
 
     def close(self) -> None:
         """Stop the workers (and a Ray runtime this pool started)."""
-        if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
-            self._executor = None
-        if self._actors:
+        group = getattr(self, "group", None)
+        if group is not None:
+            group.close()
+            self.group = None
+        if self._started_ray:
             import ray
 
-            for a in self._actors:
-                ray.kill(a)
-            self._actors = []
-            if self._started_ray:
-                ray.shutdown()
-                self._started_ray = False
-        self._local = []
+            ray.shutdown()
+            self._started_ray = False
 
     def __enter__(self) -> ProbePool:
         return self
@@ -537,7 +481,6 @@ class ProbePool:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # ------------------------------------------------------------------ work
     def map(self, jobs: Sequence[Job], progress: Progress | None = None) -> list[Any]:
         """Run ``jobs``; results come back in job order. ``progress(done, total)`` is called per batch."""
         jobs = list(jobs)
@@ -546,77 +489,17 @@ class ProbePool:
         size = max(1, min(self.batch, math.ceil(len(jobs) / (2 * self.workers))))
         chunks = _batches(len(jobs), size)
         done = 0
-        for idx, results in self._dispatch(jobs, chunks):
-            for i, r in zip(idx, results, strict=True):
-                out[i] = r
-            done += len(idx)
+        for c, results in self.group.imap("run_batch", [[jobs[i] for i in r] for r in chunks]):
+            for i, res in zip(chunks[c], results, strict=True):
+                out[i] = res
+            done += len(chunks[c])
             if progress is not None:
                 progress(done, len(jobs))
         return out
 
-    def _dispatch(self, jobs: list[Job], chunks: list[range]) -> Iterator[tuple[range, list[Any]]]:
-        if self.backend == "serial":
-            for c in chunks:
-                yield c, self._local[0].run_batch([jobs[i] for i in c])
-        elif self.backend == "thread":
-            yield from self._dispatch_threads(jobs, chunks)
-        elif self.backend == "process":
-            futs = {self._executor.submit(_process_run, [jobs[i] for i in c]): c for c in chunks}
-            yield from _as_done(futs)
-        else:
-            yield from self._dispatch_ray(jobs, chunks)
-
-    def _dispatch_threads(self, jobs: list[Job], chunks: list[range]) -> Iterator[tuple[range, list[Any]]]:
-        idle: queue.Queue[ProbeWorker] = queue.Queue()
-        for w in self._local:
-            idle.put(w)
-
-        def run(c: range) -> list[Any]:
-            w = idle.get()
-            try:
-                return w.run_batch([jobs[i] for i in c])
-            finally:
-                idle.put(w)
-
-        futs = {self._executor.submit(run, c): c for c in chunks}
-        yield from _as_done(futs)
-
-    def _dispatch_ray(self, jobs: list[Job], chunks: list[range]) -> Iterator[tuple[range, list[Any]]]:
-        import ray
-
-        pending = list(chunks)
-        inflight: dict[Any, tuple[Any, range]] = {}
-
-        def submit(actor: Any) -> None:
-            c = pending.pop(0)
-            inflight[actor.run_batch.remote([jobs[i] for i in c])] = (actor, c)
-
-        for actor in self._actors:
-            for _ in range(2):           # two batches in flight per actor hide the round trip
-                if pending:
-                    submit(actor)
-        while inflight:
-            ready, _ = ray.wait(list(inflight), num_returns=1)
-            actor, c = inflight.pop(ready[0])
-            if pending:
-                submit(actor)
-            yield c, ray.get(ready[0])
-
     def stats(self) -> list[WorkerStats]:
-        """Per-worker statistics (serial/thread/ray; process workers report none)."""
-        if self._actors:
-            import ray
-
-            return list(ray.get([a.stats.remote() for a in self._actors]))
-        return [w.stats() for w in self._local]
-
-
-def _as_done(futs: dict[Future, range]) -> Iterator[tuple[range, list[Any]]]:
-    pending = set(futs)
-    while pending:
-        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-        for f in finished:
-            yield futs[f], f.result()
+        """Per-worker statistics (one entry per process for process workers)."""
+        return list(self.group.call_all("stats"))
 
 
 def with_backend(cfg: DicMapConfig, backend: str, workers: int) -> DicMapConfig:

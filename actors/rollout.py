@@ -1,23 +1,31 @@
-"""RolloutWorker: owns several PenaltyEnvs, runs whole episodes, returns trajectory chunks.
+"""RolloutWorker: owns several PenaltyEnvs, runs whole episodes, returns trajectory batches and episode facts.
 
-The same class runs in-process (``--local``) and as a Ray actor (``ray.remote(RolloutWorker)``).
+The same class runs in-process (``--local``) and as a Ray actor, inside an :class:`actors.workers.WorkerGroup`.
 
-Calling loop (what :mod:`league.workers` does each learner iteration)::
+Calling loop (what the league trainer does each learner iteration)::
 
-    worker = RolloutWorker(env_cfg, learner_cfg, worker_index)
-    chunk = worker.collect(CollectRequest(role, episodes, seed, live, opponents))
-    #   role learns; ``live`` is its newest Weights (loaded only when the version changed);
-    #   each episode's opponent is drawn from ``opponents`` (pool members with meta-strategy
-    #   probabilities), swapped only between episodes; all envs step in lockstep so the policies
-    #   act on batches; returns one TrajectoryBatch of hundreds of steps plus episode stats.
+    worker = RolloutWorker(env_cfg, learner_cfg, worker_index, num_envs)
+    head, batch = worker.collect(CollectRequest(role, episodes, seed, live, opponents))
+    #   ``role`` learns with the ``live`` policy; each episode's opponent is drawn from the ``opponents``
+    #   mixture (pool members with meta-strategy probabilities), swapped only between episodes; all envs
+    #   step in lockstep so the policies act on batches. ``head`` (CollectStats) is small and goes to the
+    #   driver; ``batch`` (a TrajectoryBatch of hundreds of steps) goes to the learner.
     result = worker.evaluate(EvalRequest(initiator, responder, episodes, seed, record))
 
-Every episode's seed is derived from the request seed and the episode index, so a request gives the same
-chunk wherever and whenever it runs (split-run equivalence rests on this).
+Policies travel as :class:`PolicyRef` (a pool member, the live learner policy or a scripted initiator) whose
+weights are an :class:`actors.workers.Stored`: a worker fetches each (role, member, version) once and keeps
+it. Every episode's seed is derived from the request seed and the episode index, and each env slot samples
+from its own episode's random stream, so a request gives the same episodes wherever and whenever it runs,
+whatever ``envs_per_worker`` is (split-run equivalence rests on this); episodes are returned in index order.
+
+Decisions that could not act on the body (``infos[role]["can_act"]`` False: the shooter after contact, a
+keeper in a committed dive) are marked ``mask = False`` in the batch; the learner leaves them out of the
+policy loss.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -25,14 +33,20 @@ from pathlib import Path
 
 import numpy as np
 
-from actors.env import DecisionRecord, PenaltyEnv
-from configs.schema import EnvConfig, LearnerConfig
-from learners.core import Weights
+from actors.env import DecisionRecord, EpisodeResult, PenaltyEnv
+from actors.scripted import SCRIPTED, ScriptedInitiator
+from actors.workers import Stored
+from configs.schema import EnvConfig, LearnerConfig, PitchConfig
+from learners.core import GamePolicy, Weights
 from learners.model import PolicySpec
 from learners.ppo import TorchPolicy
 from learners.storage import TrajectoryBatch
 
 ROLES = ("initiator", "responder")
+KEEPER_CLASSES = ("matched", "other", "ready")
+#: The keeper counts as committed at contact when its base is this far (m) off centre or moves this fast
+#: (m/s) sideways; its side is the region nearest to where the base will be KEEPER_LOOKAHEAD_S later.
+KEEPER_READY_Y, KEEPER_READY_VY, KEEPER_LOOKAHEAD_S = 0.1, 0.3, 0.4
 
 
 def other(role: str) -> str:
@@ -45,12 +59,63 @@ def episode_seed(seed: int, index: int) -> int:
 
 
 @dataclass(frozen=True)
-class Opponent:
-    """A pool member the learning role may face, with its meta-strategy probability."""
+class PolicyRef:
+    """A policy a worker can run: weights of ``role`` (``member`` id in the pool, or -1 and the name of the
+    ``learner`` that is training it: the live league learner, a best response) at ``version``, or a scripted
+    initiator (``scripted`` names it; no weights). Workers cache policies by :attr:`key`."""
 
-    member_id: int
-    prob: float
-    weights: Weights
+    role: str
+    member: int = -1
+    version: int = 0
+    weights: Stored | None = None
+    learner: str = ""
+    scripted: str = ""
+    switch_decision: int | None = None           # feint only
+
+    def __post_init__(self) -> None:
+        if self.role not in ROLES:
+            raise ValueError(f"PolicyRef.role must be one of {ROLES}, got {self.role!r}")
+        if self.scripted:
+            if self.scripted not in SCRIPTED or self.role != "initiator":
+                raise ValueError(f"scripted policies are initiators {list(SCRIPTED)}, got {self.role} "
+                                 f"{self.scripted!r}")
+        elif self.weights is None:
+            raise ValueError("a learned PolicyRef needs weights")
+
+    @property
+    def key(self) -> tuple:
+        return (self.role, self.member, self.learner, self.version, self.scripted, self.switch_decision)
+
+
+@dataclass(frozen=True)
+class Mixture:
+    """Policies of one role with probabilities; each episode draws one from its own random stream."""
+
+    entries: tuple[tuple[float, PolicyRef], ...]
+
+    def __post_init__(self) -> None:
+        if not self.entries:
+            raise ValueError("a Mixture needs at least one policy")
+        roles = {p.role for _, p in self.entries}
+        if len(roles) != 1:
+            raise ValueError(f"a Mixture holds policies of one role, got {sorted(roles)}")
+        probs = np.array([w for w, _ in self.entries], dtype=float)
+        if not np.all(np.isfinite(probs)) or np.any(probs < 0) or probs.sum() <= 0:
+            raise ValueError(f"Mixture probabilities must be non-negative with a positive sum, got {probs}")
+
+    @classmethod
+    def of(cls, policy: PolicyRef) -> Mixture:
+        return cls(((1.0, policy),))
+
+    @property
+    def role(self) -> str:
+        return self.entries[0][1].role
+
+    def draw(self, rng: np.random.Generator) -> PolicyRef:
+        if len(self.entries) == 1:
+            return self.entries[0][1]
+        p = np.array([w for w, _ in self.entries], dtype=float)
+        return self.entries[int(rng.choice(len(p), p=p / p.sum()))][1]
 
 
 @dataclass(frozen=True)
@@ -58,30 +123,40 @@ class CollectRequest:
     role: str                               # the learning role
     episodes: int
     seed: int
-    live: Weights
-    opponents: tuple[Opponent, ...]
+    live: PolicyRef
+    opponents: Mixture
+    explore_std: float = 0.0                # std of the live policy's per-episode logit offsets
 
 
 @dataclass(frozen=True)
 class EpisodeStats:
-    """Per-episode facts the league logs (training-dynamics metrics)."""
+    """Per-episode facts the league logs (training dynamics and physical-trace metrics)."""
 
     outcome: str
     side: int
-    opponent: int
-    switches: int
+    initiator_member: int                  # pool member ids of the two policies (-1: live, best response or
+    responder_member: int                  # scripted)
+    switches: int                          # aim revisions the shooter's body could still act on
     decisions: int
     sim_steps: int
-    responder_actions: tuple[int, ...]
+    responder_actions: tuple[int, ...]     # the keeper's decision at every step (0 defer, 1 + k cover k)
+    responder_acting: tuple[bool, ...]     # ... and whether it could act on the keeper's body
+    keeper: str                            # body at contact: matched / other / ready (KEEPER_CLASSES) or ""
+    t_contact: float = math.nan            # first foot–ball contact (s; NaN without)
+    decision_hz: float = 10.0
+
+    @property
+    def saved(self) -> bool:
+        return self.outcome != "goal"
 
 
 @dataclass(frozen=True)
-class Chunk:
-    """What a worker streams to the learner for one request."""
+class CollectStats:
+    """The small head of a collect answer (goes to the driver; the batch goes to the learner)."""
 
     role: str
-    batch: TrajectoryBatch
     episodes: tuple[EpisodeStats, ...]
+    steps: int                              # decision steps in the batch
     worker: int
     wall_s: float
 
@@ -92,8 +167,8 @@ class Chunk:
 
 @dataclass(frozen=True)
 class EvalRequest:
-    initiator: Weights
-    responder: Weights
+    initiator: Mixture
+    responder: Mixture
     episodes: int
     seed: int
     record: int = 0                         # how many of the episodes to return with their decision logs
@@ -110,17 +185,34 @@ class EvalResult:
         return len(self.episodes)
 
 
+def keeper_class(res: EpisodeResult, pitch: PitchConfig) -> str:
+    """The keeper's realized body behaviour at the first foot–ball contact, against the ball's side:
+    ``ready`` (base near centre and still), ``matched`` (moving or moved toward the ball's side), ``other``;
+    ``""`` without contact or when the ball ended outside every region."""
+    if not math.isfinite(res.keeper_contact_y) or not 0 <= res.side < pitch.num_regions:
+        return ""
+    y, vy = res.keeper_contact_y, res.keeper_contact_vy
+    if abs(y) < KEEPER_READY_Y and abs(vy) < KEEPER_READY_VY:
+        return "ready"
+    ahead = y + KEEPER_LOOKAHEAD_S * vy
+    side = int(np.argmin(np.abs(np.asarray(pitch.region_centers) - ahead)))
+    return "matched" if side == res.side else "other"
+
+
 class _Slot:
-    """One env with its current episode's policies and per-step storage."""
+    """One env with its current episode's policies, random stream and per-step storage."""
 
     def __init__(self, env: PenaltyEnv) -> None:
         self.env = env
+        self.index = -1
         self.obs: dict[str, np.ndarray] = {}
-        self.opponent = -1
-        self.opp_policy: TorchPolicy | None = None
+        self.can_act: dict[str, bool] = {}
+        self.policies: dict[str, tuple[PolicyRef, GamePolicy]] = {}
         self.rng = np.random.default_rng(0)
         self.steps: list[tuple] = []
         self.resp_actions: list[int] = []
+        self.resp_acting: list[bool] = []
+        self.offsets: np.ndarray | None = None
 
 
 class RolloutWorker:
@@ -137,12 +229,13 @@ class RolloutWorker:
 
             estimator = EstimatorModel.load(env_cfg.estimator)
         self.envs = [PenaltyEnv(env_cfg, estimator=estimator) for _ in range(num_envs)]
+        self.cfg = env_cfg
         self.index = worker_index
         self.k = env_cfg.pitch.num_regions
         self.specs = {role: PolicySpec.for_role(role, self.envs[0].observation_space(role).shape, self.k,
                                                 learner_cfg.hidden) for role in ROLES}
-        self._live: dict[str, TorchPolicy] = {}
-        self._members: dict[tuple[str, int, int], TorchPolicy] = {}
+        self._weights: dict[tuple, Weights] = {}
+        self._policies: dict[tuple, TorchPolicy] = {}
         if pid_dir:
             Path(pid_dir).mkdir(parents=True, exist_ok=True)
             (Path(pid_dir) / f"worker-{worker_index}.pid").write_text(str(os.getpid()))
@@ -151,76 +244,101 @@ class RolloutWorker:
     def pid(self) -> int:
         return os.getpid()
 
-    def _live_policy(self, role: str, weights: Weights) -> TorchPolicy:
-        pol = self._live.get(role)
+    def code_root(self) -> str:
+        """Where this worker imports the project from (must be the driver's checkout)."""
+        import actors
+
+        return str(Path(actors.__file__).resolve().parents[1])
+
+    def _learned(self, ref: PolicyRef) -> TorchPolicy:
+        """The TorchPolicy of ``ref``, its weights fetched once per (role, member, version)."""
+        pol = self._policies.get(ref.key)
         if pol is None:
-            pol = self._live[role] = TorchPolicy(self.specs[role], weights)
-        elif pol.version != weights.version:
-            pol.load(weights)
+            assert ref.weights is not None
+            if ref.member == -1:                             # older versions of a learner are not needed again
+                for k in [k for k in self._policies if k[:3] == ref.key[:3]]:
+                    del self._policies[k]
+            pol = self._policies[ref.key] = TorchPolicy(self.specs[ref.role], ref.weights.get())
         return pol
 
-    def _member_policy(self, role: str, member_id: int, weights: Weights) -> TorchPolicy:
-        key = (role, member_id, weights.version)
-        pol = self._members.get(key)
-        if pol is None:
-            pol = self._members[key] = TorchPolicy(self.specs[role], weights)
-        return pol
+    def _policy(self, ref: PolicyRef) -> GamePolicy:
+        """A policy object for one episode in one slot (scripted ones keep per-episode state)."""
+        if ref.scripted:
+            return ScriptedInitiator(ref.scripted, self.k, ref.switch_decision)
+        return self._learned(ref)
+
+    def _begin(self, slot: _Slot, index: int, seed: int, mixtures: dict[str, Mixture]) -> None:
+        s = episode_seed(seed, index)
+        slot.index = index
+        slot.rng = np.random.default_rng(s)
+        slot.policies = {}
+        for role in ROLES:
+            ref = mixtures[role].draw(slot.rng)
+            pol = self._policy(ref)
+            pol.begin_episode(slot.rng)
+            slot.policies[role] = (ref, pol)
+        slot.obs, infos = slot.env.reset(seed=s)
+        slot.can_act = {r: bool(infos[r]["can_act"]) for r in ROLES}
+        slot.steps, slot.resp_actions, slot.resp_acting = [], [], []
+
+    def _stats(self, slot: _Slot) -> EpisodeStats:
+        res = slot.env.result()
+        return EpisodeStats(res.outcome, res.side, slot.policies["initiator"][0].member,
+                            slot.policies["responder"][0].member, res.switches, res.decisions, res.sim_steps,
+                            tuple(slot.resp_actions), tuple(slot.resp_acting), keeper_class(res, self.cfg.pitch),
+                            res.t_contact, self.cfg.timing.decision_hz)
 
     # ------------------------------------------------------------------ training rollouts
-    def collect(self, req: CollectRequest) -> Chunk:
-        """Run ``req.episodes`` whole episodes with ``req.role`` learning; return one chunk."""
+    def collect(self, req: CollectRequest) -> tuple[CollectStats, TrajectoryBatch]:
+        """Run ``req.episodes`` whole episodes with ``req.role`` learning; return (stats, batch)."""
         if req.episodes < 1:
             raise ValueError("CollectRequest.episodes must be >= 1")
-        if not req.opponents:
-            raise ValueError("CollectRequest needs at least one opponent")
+        if req.live.role != req.role or req.opponents.role != other(req.role):
+            raise ValueError("CollectRequest: live must be the learning role's policy, opponents the other's")
         t0 = time.perf_counter()
         role, opp_role = req.role, other(req.role)
-        live = self._live_policy(role, req.live)
-        probs = np.array([o.prob for o in req.opponents], dtype=float)
-        probs = probs / probs.sum()
+        live = self._learned(req.live)
+        mixtures = {role: Mixture.of(req.live), opp_role: req.opponents}
         started = 0
-        slots = [_Slot(env) for env in self.envs]
         active: list[_Slot] = []
-        segments: list[list[tuple]] = []
-        stats: list[EpisodeStats] = []
+        done: list[tuple[int, list[tuple], EpisodeStats]] = []
+
+        n_act = self.specs[role].n_actions
 
         def start(slot: _Slot) -> None:
             nonlocal started
-            s = episode_seed(req.seed, started)
-            slot.rng = np.random.default_rng(s)
-            opp = req.opponents[int(slot.rng.choice(len(probs), p=probs))]
-            slot.opponent = opp.member_id
-            slot.opp_policy = self._member_policy(opp_role, opp.member_id, opp.weights)
-            slot.obs, _ = slot.env.reset(seed=s)
-            slot.steps, slot.resp_actions = [], []
+            self._begin(slot, started, req.seed, mixtures)
+            slot.offsets = slot.rng.normal(0.0, req.explore_std, n_act) if req.explore_std > 0 else None
             started += 1
             active.append(slot)
 
-        for slot in slots[: min(len(slots), req.episodes)]:
-            start(slot)
+        for env in self.envs[: min(len(self.envs), req.episodes)]:
+            start(_Slot(env))
         while active:
-            obs_live = np.stack([s.obs[role] for s in active])
-            a_live, logp, val = live.act(obs_live, active[0].rng)
+            offsets = None if req.explore_std == 0 else np.stack([s.offsets for s in active])
+            a_live, logp, val = live.act(np.stack([s.obs[role] for s in active]), [s.rng for s in active], offsets)
             for i, slot in enumerate(active):
-                a_opp, _, _ = slot.opp_policy.act(slot.obs[opp_role][None], slot.rng)
+                a_opp, _, _ = slot.policies[opp_role][1].act(slot.obs[opp_role][None], slot.rng)
                 actions = {role: int(a_live[i]), opp_role: int(a_opp[0])}
                 slot.resp_actions.append(actions["responder"])
-                next_obs, rew, term, trunc, _ = slot.env.step(actions)
+                slot.resp_acting.append(slot.can_act["responder"])
+                acted = slot.can_act[role]
+                next_obs, rew, term, trunc, infos = slot.env.step(actions)
                 slot.steps.append((slot.obs[role], actions[role], logp[i], val[i], rew[role],
-                                   term[role] or trunc[role], trunc[role], next_obs[role]))
+                                   term[role] or trunc[role], trunc[role], next_obs[role], acted,
+                                   slot.offsets))
                 slot.obs = next_obs
-            finished = [s for s in active if not s.env.agents]
-            for slot in finished:
+                slot.can_act = {r: bool(infos[r]["can_act"]) for r in ROLES}
+            for slot in [s for s in active if not s.env.agents]:
                 active.remove(slot)
-                res = slot.env.result()
-                stats.append(EpisodeStats(res.outcome, res.side, slot.opponent, res.switches, res.decisions,
-                                          res.sim_steps, tuple(slot.resp_actions)))
-                segments.append(slot.steps)
+                done.append((slot.index, slot.steps, self._stats(slot)))
                 if started < req.episodes:
                     start(slot)
-        batch = self._to_batch(segments, live)
-        return Chunk(role=role, batch=batch, episodes=tuple(stats), worker=self.index,
-                     wall_s=time.perf_counter() - t0)
+        done.sort(key=lambda d: d[0])
+        batch = self._to_batch([d[1] for d in done], live)
+        head = CollectStats(role=role, episodes=tuple(d[2] for d in done), steps=len(batch), worker=self.index,
+                            wall_s=time.perf_counter() - t0)
+        return head, batch
 
     @staticmethod
     def _to_batch(segments: list[list[tuple]], live: TorchPolicy) -> TrajectoryBatch:
@@ -238,29 +356,41 @@ class RolloutWorker:
             obs=np.stack([r[0] for r in rows]), actions=np.array([r[1] for r in rows]),
             logp=np.array([r[2] for r in rows]), values=np.array([r[3] for r in rows]),
             rewards=np.array([r[4] for r in rows]), dones=np.array([r[5] for r in rows]),
-            truncated=truncated, segment_ends=ends, bootstrap_values=boot)
+            truncated=truncated, segment_ends=ends, bootstrap_values=boot,
+            mask=np.array([r[8] for r in rows], dtype=bool),
+            logit_offsets=None if rows[0][9] is None else np.stack([r[9] for r in rows]))
 
     # ------------------------------------------------------------------ evaluation matches
     def evaluate(self, req: EvalRequest) -> EvalResult:
-        """Play ``req.episodes`` episodes between two fixed policies (sampled actions); count saves."""
-        init = TorchPolicy(self.specs["initiator"], req.initiator)
-        resp = TorchPolicy(self.specs["responder"], req.responder)
-        env = self.envs[0]
-        stats, recs, saves = [], [], 0
+        """Play ``req.episodes`` episodes between the two mixtures (sampled actions, one policy of each
+        drawn per episode); count saves (every outcome but a goal)."""
+        if req.initiator.role != "initiator" or req.responder.role != "responder":
+            raise ValueError("EvalRequest: initiator and responder mixtures are swapped")
+        mixtures = {"initiator": req.initiator, "responder": req.responder}
+        slot = _Slot(self.envs[0])
+        stats, recs = [], []
         for e in range(req.episodes):
-            s = episode_seed(req.seed, e)
-            rng = np.random.default_rng(s)
-            obs, _ = env.reset(seed=s)
-            resp_actions = []
+            self._begin(slot, e, req.seed, mixtures)
+            env = slot.env
             while env.agents:
-                a_i, _, _ = init.act(obs["initiator"][None], rng)
-                a_r, _, _ = resp.act(obs["responder"][None], rng)
-                resp_actions.append(int(a_r[0]))
-                obs, *_ = env.step({"initiator": int(a_i[0]), "responder": int(a_r[0])})
-            res = env.result()
-            saves += res.outcome != "goal"
-            stats.append(EpisodeStats(res.outcome, res.side, -1, res.switches, res.decisions, res.sim_steps,
-                                      tuple(resp_actions)))
+                actions = {r: int(slot.policies[r][1].act(slot.obs[r][None], slot.rng)[0][0]) for r in ROLES}
+                slot.resp_actions.append(actions["responder"])
+                slot.resp_acting.append(slot.can_act["responder"])
+                slot.obs, _, _, _, infos = env.step(actions)
+                slot.can_act = {r: bool(infos[r]["can_act"]) for r in ROLES}
+            stats.append(self._stats(slot))
             if e < req.record:
                 recs.append(tuple(env.state.log))
-        return EvalResult(saves=saves, episodes=tuple(stats), recordings=tuple(recs))
+        return EvalResult(saves=sum(s.saved for s in stats), episodes=tuple(stats), recordings=tuple(recs))
+
+    def nominal_contact(self, seed: int) -> float:
+        """Contact time of one nominal episode (region 0, keeper deferring): where a feint's switch goes."""
+        env = self.envs[0]
+        env.reset(seed=seed)
+        while env.agents:
+            env.step({"initiator": 0, "responder": 0})
+        return float(env.result().t_contact)
+
+
+__all__ = ["KEEPER_CLASSES", "ROLES", "CollectRequest", "CollectStats", "EpisodeStats", "EvalRequest",
+           "EvalResult", "Mixture", "PolicyRef", "RolloutWorker", "episode_seed", "keeper_class", "other"]
