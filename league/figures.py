@@ -90,7 +90,7 @@ def training_dynamics_figure(metrics: Sequence[Mapping[str, Any]], out_png: str 
     """Render the training-dynamics figure from per-iteration metrics rows to ``out_png``; return its path.
 
     Reads ``iteration``, ``live_save_rate``, ``switches_per_episode``, ``responder_action_std``,
-    ``save_rate_vs_archive`` and, when present, ``initiator/entropy``, ``responder/entropy``, ``nashconv``,
+    ``save_rate_vs_archive`` and, when present, ``initiator/entropy``, ``responder/entropy``, ``restricted_nashconv``,
     ``pool_initiator``, ``pool_responder``. Any of them may be missing or None. The PNG is written atomically
     (temp file, rename); parent folders are created.
     """
@@ -102,7 +102,7 @@ def training_dynamics_figure(metrics: Sequence[Mapping[str, Any]], out_png: str 
 
     rows = list(metrics)
     extra_entropy = _has(rows, "initiator/entropy", "responder/entropy")
-    extra_nash = _has(rows, "nashconv", "pool_initiator", "pool_responder")
+    extra_nash = _has(rows, "restricted_nashconv", "pool_initiator", "pool_responder")
     n_panels = 4 + extra_entropy + extra_nash
     ncols = 3 if n_panels > 4 else 2
     nrows = math.ceil(n_panels / ncols)
@@ -151,14 +151,14 @@ def training_dynamics_figure(metrics: Sequence[Mapping[str, Any]], out_png: str 
         ax = flat[i]
         panel(ax, "NashConv and pool size", "NashConv")
         handles = []
-        nx, ny = series(rows, "nashconv")
+        nx, ny = series(rows, "restricted_nashconv")
         if _plot(ax, nx, ny, "0.15", "NashConv"):
             handles += ax.get_lines()[-1:]
             # an LP solve leaves NashConv at ~1e-17 where it is zero: keep the axis on a readable scale
             finite = ny[np.isfinite(ny)]
             ax.set_ylim(0, max(float(finite.max()) * 1.1 if finite.size else 0.0, 0.05))
         else:
-            _empty(ax, "nashconv")
+            _empty(ax, "restricted_nashconv")
         if _has(rows, "pool_initiator", "pool_responder"):
             twin = ax.twinx()
             twin.tick_params(labelsize=8)

@@ -12,6 +12,8 @@ Typical use (inside a :class:`league.pool.PolicyPool`)::
     for i, j in table.missing_cells():
         table.record(i, j, saved=5, n=8)         # counts accumulate over repeated records
     rates = table.rates()                        # float matrix, NaN where n == 0
+    lo, hi = table.intervals()                   # Jeffreys 95 % intervals per cell (NaN where unplayed)
+    table.wide_cells(0.15)                       # cells whose interval half-width exceeds 0.15
     blob = table.to_dict(); table = PayoffTable.from_dict(blob)   # checkpoint round trip
 """
 
@@ -101,6 +103,26 @@ class PayoffTable:
         played = self._episodes > 0
         out[played] = self._saves[played] / self._episodes[played]
         return out
+
+    def intervals(self, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+        """Jeffreys intervals of every cell's save rate: ``(lo, hi)`` matrices, ``NaN`` where unplayed."""
+        from analysis.stats import Count, jeffreys_interval
+
+        lo, hi = np.full(self.shape, np.nan), np.full(self.shape, np.nan)
+        for i, j in np.argwhere(self._episodes > 0):
+            ci = jeffreys_interval(Count(int(self._saves[i, j]), int(self._episodes[i, j])), level)
+            lo[i, j], hi[i, j] = ci.lo, ci.hi
+        return lo, hi
+
+    def halfwidths(self, level: float = 0.95) -> np.ndarray:
+        """Half the width of each cell's Jeffreys interval (``inf`` where unplayed)."""
+        lo, hi = self.intervals(level)
+        return np.where(self._episodes > 0, 0.5 * (hi - lo), np.inf)
+
+    def wide_cells(self, max_halfwidth: float, level: float = 0.95) -> list[tuple[int, int]]:
+        """Played cells whose interval half-width exceeds ``max_halfwidth``, row-major."""
+        hw = self.halfwidths(level)
+        return [(int(i), int(j)) for i, j in np.argwhere((self._episodes > 0) & (hw > max_halfwidth))]
 
     def missing_cells(self) -> list[tuple[int, int]]:
         """Unplayed cells (n = 0) in row-major order."""

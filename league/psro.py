@@ -5,9 +5,13 @@ One iteration (:meth:`PSROLoop.step`):
 1. :meth:`PSROLoop.train_oracles` — both learners train one iteration against opponents drawn from the
    current meta-strategy; every ``snapshot_every`` iterations their weights enter the pool as new members.
 2. :meth:`PSROLoop.update_empirical_game` — every payoff cell the new members opened is played for
-   ``eval_episodes`` evaluation episodes.
+   ``eval_episodes`` evaluation episodes, and every cell whose Jeffreys interval is still wider than
+   ``max_cell_halfwidth`` (half-width) is played ``eval_episodes`` more, until none is (or it has
+   ``max_cell_episodes``).
 3. :meth:`PSROLoop.solve_meta_game` — the configured meta-solver maps the payoff matrix to a new meta-strategy,
-   whose NashConv on the empirical game is tracked.
+   whose NashConv on the restricted (empirical) game is tracked. That number is 0 by construction for an
+   exact solver (the LP has just solved that very matrix); the exploitability of the meta-strategy in the
+   full game is what :mod:`league.exploit` measures with RL best responses.
 
 Training and evaluation are injected (:class:`OracleTrainer`, :class:`MatchEvaluator`), so the same loop runs
 in-process and over Ray workers. Calling loop (the league driver)::
@@ -103,8 +107,9 @@ class IterationStats:
     meta_strategy: MetaStrategy
     meta_value: float
     """Expected save rate when both roles play the meta-strategy."""
-    nashconv: float
-    """Exploitability of the meta-strategy on the empirical game (0 at its Nash equilibrium)."""
+    restricted_nashconv: float
+    """NashConv of the meta-strategy on the restricted (empirical) game: 0 at its Nash equilibrium, so 0 by
+    construction for the ``nash`` solver; not the exploitability in the full game (see league.exploit)."""
     responder_vs_archive: float | None
     """Mean save rate of the newest responder member against the archived initiators (None: empty archive)."""
     initiator_vs_archive: float | None
@@ -120,7 +125,7 @@ class IterationStats:
             "cells_evaluated": self.cells_evaluated,
             "meta_strategy": self.meta_strategy.to_dict(),
             "meta_value": self.meta_value,
-            "nashconv": self.nashconv,
+            "restricted_nashconv": self.restricted_nashconv,
             "responder_vs_archive": self.responder_vs_archive,
             "initiator_vs_archive": self.initiator_vs_archive,
         }
@@ -136,7 +141,7 @@ class IterationStats:
             cells_evaluated=int(data["cells_evaluated"]),
             meta_strategy=MetaStrategy.from_dict(data["meta_strategy"]),
             meta_value=float(data["meta_value"]),
-            nashconv=float(data["nashconv"]),
+            restricted_nashconv=float(data["restricted_nashconv"]),
             responder_vs_archive=_opt_float(data["responder_vs_archive"]),
             initiator_vs_archive=_opt_float(data["initiator_vs_archive"]),
         )
@@ -147,7 +152,7 @@ class _State:
     iteration: int = -1
     history: list[IterationStats] = field(default_factory=list)
     strategy: MetaStrategy | None = None
-    nashconv: float = math.nan
+    restricted_nashconv: float = math.nan
 
 
 class PSROLoop:
@@ -182,9 +187,9 @@ class PSROLoop:
         return self._state.strategy
 
     @property
-    def nashconv(self) -> float:
-        """NashConv of the current meta-strategy on the current empirical game (NaN before the first solve)."""
-        return self._state.nashconv
+    def restricted_nashconv(self) -> float:
+        """NashConv of the current meta-strategy on the current restricted game (NaN before the first solve)."""
+        return self._state.restricted_nashconv
 
     @property
     def history(self) -> tuple[IterationStats, ...]:
@@ -201,16 +206,31 @@ class PSROLoop:
         return ()
 
     def update_empirical_game(self) -> int:
-        """Evaluate every unplayed payoff cell for ``eval_episodes`` episodes; return how many were played."""
-        missing = self.pool.payoffs.missing_cells()
+        """Play every unplayed payoff cell for ``eval_episodes`` episodes, then every cell whose Jeffreys
+        interval half-width exceeds ``max_cell_halfwidth`` for ``eval_episodes`` more, round after round,
+        until none does or it has ``max_cell_episodes``; return how many cell evaluations were played."""
+        cfg = self.config
+        played = self._play(self.pool.payoffs.missing_cells())
+        while True:
+            table = self.pool.payoffs
+            n = table.episodes()
+            wide = [(i, j) for i, j in table.wide_cells(cfg.max_cell_halfwidth) if n[i, j] < cfg.max_cell_episodes]
+            if not wide:
+                return played
+            more = self._play(wide)
+            if more == 0:                                # every replay was lost with a worker: next iteration
+                return played
+            played += more
+
+    def _play(self, cells: list[tuple[int, int]]) -> int:
         n_eval = self.config.eval_episodes
         batched = getattr(self.evaluator, "evaluate_many", None)
         if callable(batched):
-            results = list(batched(missing, n_eval))     # evaluators that fan cells out over workers
+            results = list(batched(cells, n_eval))       # evaluators that fan cells out over workers
         else:
-            results = [self.evaluator.evaluate(i, j, n_eval) for i, j in missing]
+            results = [self.evaluator.evaluate(i, j, n_eval) for i, j in cells]
         played = 0
-        for (i, j), result in zip(missing, results, strict=True):
+        for (i, j), result in zip(cells, results, strict=True):
             try:
                 saved, n = (int(v) for v in result)
             except (TypeError, ValueError):
@@ -227,7 +247,7 @@ class PSROLoop:
         if strategy.shape != rates.shape:
             raise ValueError(f"meta-solver returned a {strategy.shape} strategy for a {rates.shape} game")
         self._state.strategy = strategy
-        self._state.nashconv = nashconv(rates, strategy)
+        self._state.restricted_nashconv = nashconv(rates, strategy)
         return strategy
 
     # ------------------------------------------------------------------ driving
@@ -326,7 +346,7 @@ class PSROLoop:
             cells_evaluated=cells,
             meta_strategy=strategy,
             meta_value=game_value(rates, strategy),
-            nashconv=self._state.nashconv,
+            restricted_nashconv=self._state.restricted_nashconv,
             responder_vs_archive=resp_vs,
             initiator_vs_archive=init_vs,
         )

@@ -5,11 +5,16 @@ instance, and runs the rollout workers as Ray actors; with ``--local`` everythin
 paths drive the same classes. The loop, top to bottom:
 
 1. load the config (strict; overrides as dotted ``key=value``), open or resume the run directory;
-2. build the worker group, the pool, both PPO learners (the PSRO oracles) and the evaluator;
+2. build the worker group, the pool, both PPO learners (the PSRO oracles; in this process or as Ray actors,
+   ``learner.placement``) and the evaluator;
 3. iteration 0 puts the initial policies in the pool and plays their payoff cell;
 4. each iteration: train the oracles against the meta-strategy, update the empirical game (play the new
-   payoff cells), solve the meta-game; log a metrics line, a progress line, and write a checkpoint;
-5. write ``summary.json`` and the training-dynamics figure.
+   payoff cells, re-play the wide ones), solve the meta-game; play ``league.trace_episodes`` episodes of
+   the newest initiator against the newest responder for the physical-trace metrics; log a metrics line,
+   a progress line, and write a checkpoint;
+5. measure the exploitability of the first and the last meta-strategy with fresh RL best responses
+   (:mod:`league.exploit`, ``league.exploit_iterations``);
+6. write ``summary.json`` and the figures (training dynamics, payoff matrix with intervals).
 
 Run directory: ``config.yaml``, ``metrics.jsonl``, ``summary.json``, ``pool/``, ``checkpoints/``,
 ``recordings/*.mcap``, ``figures/*.png``, ``wandb/``.
@@ -22,7 +27,6 @@ import json
 import logging
 import math
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +35,8 @@ from typing import Any
 import numpy as np
 
 from actors.env import INIT_FRAME_DIM, RESP_FRAME_BASE_DIM
-from actors.rollout import ROLES
+from actors.rollout import ROLES, Mixture
+from actors.workers import WorkerFailure, WorkerGroup
 from configs.loader import ConfigError, dump, exit_on_config_error, load, to_dict
 from configs.schema import RunConfig
 from league.checkpoint import (
@@ -42,12 +47,16 @@ from league.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from league.exploit import exploitability
+from league.learner_host import LearnerHandle, make_learner
+from league.meta import MetaStrategy
+from league.metrics import episode_metrics
 from league.payoff import PayoffTable
 from league.pool import ARCHIVE_FILE, PAYOFFS_FILE, LocalPolicyPool, PoolError, member_key
 from league.psro import IterationStats, PSROLoop
-from league.trainer import Counters, LeagueEvaluator, LeagueTrainer
-from league.workers import WorkerFailure, connect_ray, make_worker_group
-from learners.io import WeightsFileError, load_learner_state, save_learner_state
+from league.trainer import Counters, LeagueEvaluator, LeagueTrainer, derive_seed
+from league.workers import Progress, connect_ray, make_rollout_group
+from learners.io import WeightsFileError
 from learners.model import PolicySpec
 
 
@@ -74,9 +83,34 @@ def new_run_dir(path: str | None) -> Path:
 
 def check_estimator(cfg: RunConfig) -> None:
     path = cfg.env.estimator
-    if path and not (Path(path) / "estimator.json").is_file():
-        raise ConfigError("env.estimator", f"no trained estimator in {path!r}; train one with "
-                          f"`python -m learners.estimator --config FILE --out {path}`", "<run>")
+    if not path:
+        return
+    meta = Path(path) / "estimator.json"
+    train = f"`python -m learners.estimator --config FILE --out {path}`"
+    if not meta.is_file():
+        raise ConfigError("env.estimator", f"no trained estimator in {path!r}; train one with {train}", "<run>")
+    try:
+        shape = tuple(json.loads(meta.read_text())["obs_shape"])
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ConfigError("env.estimator", f"{meta} is unreadable; retrain with {train}", "<run>") from None
+    want = (cfg.env.timing.history_len, RESP_FRAME_BASE_DIM)
+    if shape != want:
+        raise ConfigError("env.estimator", f"the estimator in {path!r} reads histories {shape}, this env gives "
+                          f"{want}; retrain it with {train}", "<run>")
+
+
+def open_run(run_dir: Path) -> tuple[RunConfig, LocalPolicyPool]:
+    """The config and pool of an existing run directory (for ``league.evaluate`` and ``league.exploit``)."""
+    if not (run_dir / "config.yaml").is_file():
+        raise RunError(f"{run_dir}: not a run directory (no config.yaml)")
+    cfg = load(RunConfig, run_dir / "config.yaml")
+    check_estimator(cfg)
+    if not (run_dir / "pool").is_dir():
+        raise RunError(f"{run_dir}: no pool/ (the run never added a member)")
+    pool = LocalPolicyPool(run_dir / "pool")
+    if not all(pool.size(role) for role in ROLES):
+        raise RunError(f"{run_dir}: the pool has no members of both roles yet")
+    return cfg, pool
 
 
 # ----------------------------------------------------------------------------------------------- checkpoints
@@ -87,22 +121,20 @@ class League:
     cfg: RunConfig
     run_dir: Path
     pool: LocalPolicyPool
+    group: WorkerGroup
+    learners: dict[str, LearnerHandle]
     trainer: LeagueTrainer
+    evaluator: LeagueEvaluator
     loop: PSROLoop
     counters: Counters
+    remote_learners: bool
     metrics_lines: int = 0
-
-
-def _learner_bytes(state: dict[str, Any]) -> bytes:
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "state.safetensors"
-        save_learner_state(path, state)
-        return path.read_bytes()
+    trace: dict[str, Any] | None = None
 
 
 def write_checkpoint(lg: League) -> Path:
     pool_dir = lg.pool.root
-    files = {f"learner-{role}.safetensors": _learner_bytes(lg.trainer.learners[role].state_dict()) for role in ROLES}
+    files = {f"learner-{role}.safetensors": lg.learners[role].call("state_bytes") for role in ROLES}
     files["psro.json"] = json.dumps(lg.loop.state_dict()).encode()
     files[PAYOFFS_FILE] = (pool_dir / PAYOFFS_FILE).read_bytes()
     if (pool_dir / ARCHIVE_FILE).exists():
@@ -158,17 +190,20 @@ def truncate_lines(path: Path, n: int) -> None:
 
 
 def restore(lg: League, files: dict[str, bytes], info: dict[str, Any]) -> None:
-    with tempfile.TemporaryDirectory() as tmp:
-        for role in ROLES:
-            p = Path(tmp) / f"{role}.safetensors"
-            p.write_bytes(files[f"learner-{role}.safetensors"])
-            try:
-                lg.trainer.learners[role].load_state_dict(load_learner_state(p))
-            except (WeightsFileError, KeyError, ValueError) as err:
-                raise RunError(f"checkpoint learner state for {role} is unusable: {err}") from None
-    c = info["counters"]
-    lg.counters.env_steps, lg.counters.episodes = int(c["env_steps"]), int(c["episodes"])
-    lg.counters.lost_episodes, lg.counters.eval_episodes = int(c["lost_episodes"]), int(c["eval_episodes"])
+    for role in ROLES:
+        try:
+            lg.learners[role].call("load_state_bytes", files[f"learner-{role}.safetensors"])
+        except (WeightsFileError, KeyError, ValueError) as err:
+            raise RunError(f"checkpoint learner state for {role} is unusable: {err}") from None
+        except Exception as err:  # noqa: BLE001 - a learner actor re-raises the same errors wrapped by Ray
+            cause = getattr(err, "cause", None)
+            if isinstance(cause, (WeightsFileError, KeyError, ValueError)):
+                raise RunError(f"checkpoint learner state for {role} is unusable: {cause}") from None
+            raise
+    try:
+        lg.counters.load(info["counters"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise RunError(f"checkpoint run.json has unusable counters ({err})") from None
     lg.metrics_lines = int(info["metrics_lines"])
     truncate_lines(lg.run_dir / "metrics.jsonl", lg.metrics_lines)
     lg.loop.load_state_dict(json.loads(files["psro.json"]))
@@ -192,12 +227,17 @@ def metrics_line(lg: League, stats: IterationStats, wall: float, it_wall: float)
         "responder_action_std": _num(rep.responder_action_std),
         "save_rate_vs_archive": _num(stats.responder_vs_archive),
         "initiator_vs_archive": _num(stats.initiator_vs_archive),
-        "nashconv": _num(stats.nashconv), "meta_value": _num(stats.meta_value),
+        "restricted_nashconv": _num(stats.restricted_nashconv), "meta_value": _num(stats.meta_value),
         "pool_initiator": stats.num_initiators, "pool_responder": stats.num_responders,
         "meta_initiator": [round(float(x), 4) for x in stats.meta_strategy.initiator],
         "meta_responder": [round(float(x), 4) for x in stats.meta_strategy.responder],
         "collect_s": round(rep.collect_s, 3), "update_s": round(rep.update_s, 3),
     }
+    if lg.trace:
+        t = lg.trace
+        line.update({"trace_save_rate": t["save_rate"], "trace_outcomes": t["outcomes"],
+                     "concentration_m": t["concentration_m"], "revisions_per_episode": t["revisions_per_episode"],
+                     "coverage_cells": t["coverage_cells"]})
     for role, metrics in rep.learner.items():
         for k, v in metrics.items():
             line[f"{role}/{k}"] = _num(v)
@@ -210,8 +250,10 @@ def progress(line: dict[str, Any], total: int) -> str:
 
     return (f"[league] it {line['iteration']}/{total}  env steps {line['env_steps']:,} "
             f"({f(line['env_steps_per_s'], ',.0f')}/s)  save rate {f(line['live_save_rate'], '.2f')}  "
-            f"vs archive {f(line['save_rate_vs_archive'], '.2f')}  pool {line['pool_initiator']}/"
-            f"{line['pool_responder']}  nashconv {f(line['nashconv'], '.3f')}  lost {line['lost_episodes']}")
+            f"vs archive {f(line['save_rate_vs_archive'], '.2f')}  "
+            f"live vs live {f((line.get('trace_save_rate') or {}).get('value'), '.2f')}  "
+            f"m {f(line.get('concentration_m'), '.2f')}  revisions {f(line.get('revisions_per_episode'), '.1f')}  "
+            f"pool {line['pool_initiator']}/{line['pool_responder']}  lost {line['lost_episodes']}")
 
 
 class Wandb:
@@ -239,32 +281,77 @@ class Wandb:
             self.run.finish()
 
 
-def summary(lg: League, wall: float, mode: str) -> dict[str, Any]:
+def _matrix(m: np.ndarray) -> list[list[Any]]:
+    return [[_num(v) for v in row] for row in m]
+
+
+def summary(lg: League, wall: float, mode: str, exploit: dict[str, Any] | None) -> dict[str, Any]:
     table: PayoffTable = lg.pool.payoffs
     meta = lg.loop.meta_strategy
     last = lg.loop.history[-1] if lg.loop.history else None
-    rates = table.rates()
+    lo, hi = table.intervals()
+    c = lg.counters
     return {
-        "iterations": lg.loop.iteration, "env_steps": lg.counters.env_steps, "episodes": lg.counters.episodes,
-        "eval_episodes": lg.counters.eval_episodes, "lost_episodes": lg.counters.lost_episodes,
+        "iterations": lg.loop.iteration, "env_steps": c.env_steps, "episodes": c.episodes,
+        "eval_episodes": c.eval_episodes, "trace_episodes": c.trace_episodes, "exploit_episodes": c.exploit_episodes,
+        "lost_episodes": c.lost_episodes,
         "pool_size": {role: lg.pool.size(role) for role in ROLES},
-        "payoff": {"save_rate": [[_num(v) for v in row] for row in rates], "saves": table.saves().tolist(),
-                   "episodes": table.episodes().tolist()},
-        "meta_strategy": meta.to_dict(), "nashconv": _num(lg.loop.nashconv),
+        "payoff": {"save_rate": _matrix(table.rates()), "lo": _matrix(lo), "hi": _matrix(hi),
+                   "saves": table.saves().tolist(), "episodes": table.episodes().tolist(), "interval": "Jeffreys 95 %"},
+        "outcomes": {"train": dict(c.outcomes_train), "eval": dict(c.outcomes_eval)},
+        "meta_strategy": meta.to_dict(), "restricted_nashconv": _num(lg.loop.restricted_nashconv),
         "save_rate_vs_archive": _num(last.responder_vs_archive) if last else None,
+        "trace": lg.trace,
+        "exploitability": exploit,
+        "learner_placement": "actor" if lg.remote_learners else "driver",
         "wall_s": round(wall, 2), "mode": mode,
     }
 
 
+def trace(lg: League, iteration: int) -> dict[str, Any] | None:
+    """``league.trace_episodes`` episodes of the newest initiator against the newest responder: the
+    physical-trace metrics of the iteration (:func:`league.metrics.episode_metrics`)."""
+    n = lg.cfg.league.trace_episodes
+    if n == 0:
+        return None
+    t = lg.trainer
+    eps = lg.evaluator.play_split(Mixture.of(t.live_policy("initiator")), Mixture.of(t.live_policy("responder")),
+                                  n, derive_seed(lg.cfg.seed, 6, iteration), "trace")
+    return episode_metrics(eps, lg.cfg.env.pitch.num_regions)
+
+
+def measure_exploitability(lg: League, log: Any) -> dict[str, Any] | None:
+    """Exploitability of the first pool snapshot (the initial members) and of the final meta-strategy, with
+    the same best-response budget (``league.exploit_iterations``, ``league.exploit_episodes``)."""
+    cfg = lg.cfg
+    if cfg.league.exploit_iterations == 0:
+        return None
+    sizes = {role: lg.pool.size(role) for role in ROLES}
+    first = MetaStrategy(**{role: np.eye(sizes[role])[0] for role in ROLES})
+    out: dict[str, Any] = {"iterations": cfg.league.exploit_iterations, "episodes": cfg.league.exploit_episodes}
+    for name, meta in (("first", first), ("last", lg.loop.meta_strategy)):
+        log(f"exploitability of the {name} meta-strategy")
+        out[name] = exploitability(cfg, policy_specs(cfg), lg.trainer.policies, meta, lg.group, lg.evaluator,
+                                   cfg.league.exploit_iterations, cfg.league.exploit_episodes,
+                                   derive_seed(cfg.seed, 7), lg.remote_learners, log=log)
+    return out
+
+
 # ----------------------------------------------------------------------------------------------- main
-def build(cfg: RunConfig, run_dir: Path, local: bool) -> tuple[League, Any]:
-    group = make_worker_group(cfg, local=local, run_dir=run_dir)
+def build(cfg: RunConfig, run_dir: Path, local: bool) -> League:
+    group = make_rollout_group(cfg, local=local, run_dir=run_dir)
     pool = LocalPolicyPool(run_dir / "pool")
     counters = Counters()
-    trainer = LeagueTrainer(cfg, policy_specs(cfg), pool, group, counters)
-    evaluator = LeagueEvaluator(cfg, trainer, counters, recordings=run_dir / "recordings")
+    specs = policy_specs(cfg)
+    remote = cfg.learner.placement == "actor" and not local
+    learners = {role: make_learner(specs[role], cfg.learner, cfg.league.iterations, derive_seed(cfg.seed, 1, i), remote)
+                for i, role in enumerate(ROLES)}
+    progress = Progress(cfg.logging.progress_every_s)
+    trainer = LeagueTrainer(cfg, specs, pool, group, counters, learners, progress)
+    evaluator = LeagueEvaluator(cfg, group, trainer.policies, counters, recordings=run_dir / "recordings",
+                                progress=progress)
     loop = PSROLoop(cfg.league, pool, trainer, evaluator)
-    return League(cfg, run_dir, pool, trainer, loop, counters), group
+    return League(cfg, run_dir, pool, group, learners, trainer, evaluator, loop, counters, remote)
 
 
 def parse(argv: list[str] | None) -> argparse.Namespace:
@@ -297,7 +384,7 @@ def run(args: argparse.Namespace) -> int:
         run_dir = new_run_dir(args.run_dir)
         dump(cfg, run_dir / "config.yaml")
     print(f"[league] run dir {run_dir}  ({mode})", flush=True)
-    lg, group = build(cfg, run_dir, args.local)
+    lg = build(cfg, run_dir, args.local)
     wb = Wandb(cfg, run_dir)
     try:
         if args.resume:
@@ -313,6 +400,7 @@ def run(args: argparse.Namespace) -> int:
         while lg.loop.iteration < stop:
             t_it = time.perf_counter()
             stats = lg.loop.step()
+            lg.trace = trace(lg, stats.iteration)
             line = metrics_line(lg, stats, time.perf_counter() - t_start, time.perf_counter() - t_it)
             with open(run_dir / "metrics.jsonl", "a") as fh:
                 fh.write(json.dumps(line) + "\n")
@@ -321,15 +409,23 @@ def run(args: argparse.Namespace) -> int:
             print(progress(line, total), flush=True)
             if stats.iteration % cfg.league.checkpoint_every == 0 or stats.iteration == stop:
                 write_checkpoint(lg)
-        out = summary(lg, time.perf_counter() - t_start, "local" if args.local else "ray")
+        exploit = measure_exploitability(lg, lambda m: print(f"[league] {m}", flush=True)) if lg.loop.iteration >= total \
+            else None
+        out = summary(lg, time.perf_counter() - t_start, "local" if args.local else "ray", exploit)
         atomic_write_json(run_dir / "summary.json", out)
         figure(run_dir)
+        if exploit:
+            print(f"[league] exploitability first {exploit['first']['value']:.3f} "
+                  f"[{exploit['first']['lo']:.3f}, {exploit['first']['hi']:.3f}], last {exploit['last']['value']:.3f} "
+                  f"[{exploit['last']['lo']:.3f}, {exploit['last']['hi']:.3f}]", flush=True)
         print(f"[league] done: {out['iterations']} iterations, {out['episodes']} episodes, "
               f"pool {out['pool_size']['initiator']}/{out['pool_size']['responder']}, "
               f"lost {out['lost_episodes']}, {out['wall_s']:.0f} s", flush=True)
     finally:
         wb.finish()
-        group.close()
+        for h in lg.learners.values():
+            h.close()
+        lg.group.close()
         if not args.local:
             import ray
 

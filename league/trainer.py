@@ -1,9 +1,12 @@
 """The PSRO oracles (one PPO learner per role) and the match evaluator, over a worker group.
 
 :class:`LeagueTrainer` is the :class:`league.psro.OracleTrainer`: each iteration both roles collect whole
-episodes against opponents drawn from the meta-strategy over the pool, then each learner makes one PPO
-update on its role's chunks. :class:`LeagueEvaluator` is the :class:`league.psro.MatchEvaluator`: it plays
-payoff-matrix cells on the workers and writes the first evaluation episodes of each cell to MCAP.
+episodes against opponents drawn from the meta-strategy, then each learner makes one PPO update on its
+role's batches (:func:`train_iteration`, which :mod:`league.exploit` also uses to train best responses).
+:class:`LeagueEvaluator` is the :class:`league.psro.MatchEvaluator`: it plays payoff-matrix cells on the
+workers, counts their outcomes and writes the first evaluation episodes of each cell to MCAP.
+:class:`Policies` turns pool members into :class:`actors.rollout.PolicyRef` whose weights are put in the
+object store once per member.
 """
 
 from __future__ import annotations
@@ -13,28 +16,31 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from actors.rollout import (
     ROLES,
-    Chunk,
     CollectRequest,
+    CollectStats,
     EpisodeStats,
     EvalRequest,
     EvalResult,
-    Opponent,
+    Mixture,
+    PolicyRef,
     other,
 )
+from actors.scoring import OUTCOMES
+from actors.workers import Lost, WorkerGroup
 from configs.schema import RunConfig
+from league.learner_host import LearnerHandle
 from league.meta import MetaStrategy
+from league.metrics import outcome_counts
 from league.pool import PolicyPool
 from league.psro import OracleSnapshot
-from league.workers import Lost, WorkerGroup
-from learners.core import Weights
 from learners.model import PolicySpec
-from learners.ppo import PPOLearner
-from learners.storage import TrajectoryBatch
+from learners.ppo import scheduled_exploration
 
 MIN_PROB = 1e-6
 
@@ -52,10 +58,27 @@ class Counters:
     episodes: int = 0
     lost_episodes: int = 0
     eval_episodes: int = 0
+    trace_episodes: int = 0
+    exploit_episodes: int = 0
+    outcomes_train: dict[str, int] = field(default_factory=lambda: dict.fromkeys(OUTCOMES, 0))
+    outcomes_eval: dict[str, int] = field(default_factory=lambda: dict.fromkeys(OUTCOMES, 0))
 
-    def to_dict(self) -> dict[str, int]:
+    def count(self, which: dict[str, int], episodes: Sequence[EpisodeStats]) -> None:
+        for k, v in outcome_counts(episodes).items():
+            which[k] = which.get(k, 0) + v
+
+    def to_dict(self) -> dict[str, Any]:
         return {"env_steps": self.env_steps, "episodes": self.episodes, "lost_episodes": self.lost_episodes,
-                "eval_episodes": self.eval_episodes}
+                "eval_episodes": self.eval_episodes, "trace_episodes": self.trace_episodes,
+                "exploit_episodes": self.exploit_episodes, "outcomes_train": dict(self.outcomes_train),
+                "outcomes_eval": dict(self.outcomes_eval)}
+
+    def load(self, data: Mapping[str, Any]) -> None:
+        self.env_steps, self.episodes = int(data["env_steps"]), int(data["episodes"])
+        self.lost_episodes, self.eval_episodes = int(data["lost_episodes"]), int(data["eval_episodes"])
+        self.trace_episodes, self.exploit_episodes = int(data["trace_episodes"]), int(data["exploit_episodes"])
+        self.outcomes_train = {k: int(v) for k, v in data["outcomes_train"].items()}
+        self.outcomes_eval = {k: int(v) for k, v in data["outcomes_eval"].items()}
 
 
 @dataclass
@@ -71,88 +94,136 @@ class IterationReport:
     lost_episodes: int = 0
     collect_s: float = 0.0
     update_s: float = 0.0
+    trace: dict[str, Any] = field(default_factory=dict)
 
 
-def pool_weights(pool: PolicyPool, role: str, member_id: int) -> Weights:
-    member = pool.get(role, member_id)
-    return Weights(version=member.info.weights_version, tensors=member.weights)
+class Policies:
+    """Pool members as :class:`PolicyRef` (weights put in the worker group's store once per member)."""
+
+    def __init__(self, pool: PolicyPool, group: WorkerGroup) -> None:
+        self.pool, self.group = pool, group
+        self._cache: dict[tuple[str, int], PolicyRef] = {}
+
+    def member(self, role: str, member_id: int) -> PolicyRef:
+        key = (role, member_id)
+        if key not in self._cache:
+            m = self.pool.get(role, member_id)
+            from learners.core import Weights
+
+            w = Weights(version=m.info.weights_version, tensors=m.weights)
+            self._cache[key] = PolicyRef(role, member_id, m.info.weights_version, self.group.put(w))
+        return self._cache[key]
+
+    def mixture(self, role: str, probs: Sequence[float]) -> Mixture:
+        """The members of ``role`` with probability > MIN_PROB, weighted by ``probs``."""
+        return Mixture(tuple((float(p), self.member(role, m)) for m, p in enumerate(probs) if p > MIN_PROB))
+
+
+@dataclass
+class RoleResult:
+    """One role's part of a training iteration."""
+
+    heads: list[CollectStats] = field(default_factory=list)
+    metrics: dict[str, float] = field(default_factory=dict)
+    lost: int = 0
+
+
+def learner_policy(role: str, handle: LearnerHandle, name: str) -> PolicyRef:
+    """The current policy of a learner (weights put once per version where the learner runs)."""
+    return PolicyRef(role, -1, int(handle.call("version")), handle.call("weights"), learner=name)
+
+
+def train_iteration(group: WorkerGroup, learners: Mapping[str, LearnerHandle], opponents: Mapping[str, Mixture],
+                    episodes: int, seed: Sequence[int], progress: Any = None,
+                    names: Mapping[str, str] | None = None, explore_std: float = 0.0
+                    ) -> tuple[dict[str, RoleResult], float]:
+    """One learner iteration of every role in ``learners``: collect ``episodes`` whole episodes against the
+    role's ``opponents`` (split over the workers, one request per worker and role), then one PPO update per
+    role on its batches (the updates run at the same time when the learners are actors). ``seed`` parts and
+    the role and worker index seed each request; ``names`` name the learners for the workers' caches
+    (default ``live``); ``explore_std`` is the std of the live policies' per-episode logit offsets. Returns
+    per-role results and the collection seconds."""
+    names = names or {}
+    w = group.num_workers
+    shares = [episodes // w + (1 if i < episodes % w else 0) for i in range(w)]
+    reqs: list[CollectRequest] = []
+    for r, role in enumerate(ROLES):
+        if role not in learners:
+            continue
+        live = learner_policy(role, learners[role], names.get(role, "live"))
+        for i, n in enumerate(shares):
+            if n > 0:
+                reqs.append(CollectRequest(role=role, episodes=n, seed=derive_seed(*seed, r, i), live=live,
+                                           opponents=opponents[role], explore_std=explore_std))
+    t0 = time.perf_counter()
+    answers = group.map("collect", reqs, split=True, progress=progress)
+    collect_s = time.perf_counter() - t0
+    out = {role: RoleResult() for role in learners}
+    payloads: dict[str, list] = {role: [] for role in learners}
+    for req, ans in zip(reqs, answers, strict=True):
+        if isinstance(ans, Lost):
+            out[req.role].lost += req.episodes
+            continue
+        head, payload = ans
+        out[req.role].heads.append(head)
+        payloads[req.role].append(payload)
+    pending = {role: learners[role].submit("update", payloads[role]) for role in learners if payloads[role]}
+    for role, p in pending.items():
+        out[role].metrics = learners[role].result(p)
+    return out, collect_s
 
 
 class LeagueTrainer:
     """Both roles' PPO learners; implements :class:`league.psro.OracleTrainer`."""
 
-    def __init__(self, cfg: RunConfig, specs: Mapping[str, PolicySpec], pool: PolicyPool,
-                 group: WorkerGroup, counters: Counters) -> None:
+    def __init__(self, cfg: RunConfig, specs: Mapping[str, PolicySpec], pool: PolicyPool, group: WorkerGroup,
+                 counters: Counters, learners: Mapping[str, LearnerHandle], progress: Any = None) -> None:
         self.cfg = cfg
         self.specs = dict(specs)
         self.pool = pool
         self.group = group
         self.counters = counters
-        self.learners = {role: PPOLearner(specs[role], cfg.learner, total_updates=cfg.league.iterations,
-                                          seed=derive_seed(cfg.seed, 1, i)) for i, role in enumerate(ROLES)}
-        if cfg.learner.responder_defer_bias:
-            self.learners["responder"].bias_action(0, cfg.learner.responder_defer_bias)     # 0 = defer
-        self._cache: dict[tuple[str, int], Weights] = {}
+        self.learners = dict(learners)
+        self.policies = Policies(pool, group)
+        self.progress = progress
         self.report = IterationReport()
-
-    def member_weights(self, role: str, member_id: int) -> Weights:
-        key = (role, member_id)
-        if key not in self._cache:
-            self._cache[key] = pool_weights(self.pool, role, member_id)
-        return self._cache[key]
-
-    def _requests(self, iteration: int, meta: MetaStrategy) -> list[CollectRequest]:
-        w = self.group.num_workers
-        total = self.cfg.league.episodes_per_iter
-        shares = [total // w + (1 if i < total % w else 0) for i in range(w)]
-        reqs = []
-        for r, role in enumerate(ROLES):
-            opp_role = other(role)
-            mixture = np.asarray(getattr(meta, opp_role), dtype=float)
-            opponents = tuple(Opponent(int(m), float(p), self.member_weights(opp_role, int(m)))
-                              for m, p in enumerate(mixture) if p > MIN_PROB)
-            live = self.learners[role].weights()
-            for i, n in enumerate(shares):
-                if n > 0:
-                    reqs.append(CollectRequest(role=role, episodes=n, seed=derive_seed(self.cfg.seed, 2, iteration, r, i),
-                                               live=live, opponents=opponents))
-        return reqs
 
     def train(self, iteration: int, meta_strategy: MetaStrategy) -> None:
         t0 = time.perf_counter()
-        results = self.group.collect(self._requests(iteration, meta_strategy))
-        t1 = time.perf_counter()
-        rep = IterationReport(collect_s=t1 - t0)
-        chunks = [r for r in results if isinstance(r, Chunk)]
-        rep.lost_episodes = sum(r.episodes for r in results if isinstance(r, Lost))
-        for role in ROLES:
-            mine = [c for c in chunks if c.role == role]
-            if not mine:
-                continue
-            batch = TrajectoryBatch.concatenate([c.batch for c in mine])
-            rep.learner[role] = self.learners[role].update(batch)
-        rep.update_s = time.perf_counter() - t1
-        eps = [e for c in chunks for e in c.episodes]
+        opponents = {role: self.policies.mixture(other(role), getattr(meta_strategy, other(role))) for role in ROLES}
+        explore = scheduled_exploration(self.cfg.learner, iteration - 1, self.cfg.league.iterations)
+        results, collect_s = train_iteration(self.group, self.learners, opponents, self.cfg.league.episodes_per_iter,
+                                             (self.cfg.seed, 2, iteration), self.progress, explore_std=explore)
+        rep = IterationReport(collect_s=collect_s, update_s=time.perf_counter() - t0 - collect_s)
+        rep.learner = {role: res.metrics for role, res in results.items() if res.metrics}
+        rep.lost_episodes = sum(res.lost for res in results.values())
+        eps = [e for res in results.values() for h in res.heads for e in h.episodes]
         rep.episodes = len(eps)
-        rep.env_steps = sum(c.sim_steps for c in chunks)
+        rep.env_steps = sum(h.sim_steps for res in results.values() for h in res.heads)
         if eps:
-            rep.live_save_rate = float(np.mean([e.outcome != "goal" for e in eps]))
-        init_eps = [e for c in chunks if c.role == "initiator" for e in c.episodes]
+            rep.live_save_rate = float(np.mean([e.saved for e in eps]))
+        init_eps = [e for h in results["initiator"].heads for e in h.episodes]
         if init_eps:
             rep.switches_per_episode = float(np.mean([e.switches for e in init_eps]))
-        resp_targets = [_cover_target(a, self.cfg) for c in chunks if c.role == "responder"
-                        for e in c.episodes for a in e.responder_actions]
+        resp_targets = [_cover_target(a, self.cfg) for h in results["responder"].heads
+                        for e in h.episodes for a, ok in zip(e.responder_actions, e.responder_acting, strict=True)
+                        if ok]
         if resp_targets:
             rep.responder_action_std = float(np.std(resp_targets))
         self.counters.env_steps += rep.env_steps
         self.counters.episodes += rep.episodes
         self.counters.lost_episodes += rep.lost_episodes
+        self.counters.count(self.counters.outcomes_train, eps)
         self.report = rep
+
+    def live_policy(self, role: str) -> PolicyRef:
+        """The learner's current policy of ``role`` (for trace evaluations)."""
+        return learner_policy(role, self.learners[role], "live")
 
     def snapshot(self) -> Mapping[str, OracleSnapshot]:
         out = {}
         for role in ROLES:
-            w = self.learners[role].weights()
+            w = self.learners[role].call("tensors")
             out[role] = OracleSnapshot(weights=dict(w.tensors), weights_version=w.version,
                                        obs_shape=self.specs[role].obs_shape,
                                        action_shape=(self.specs[role].n_actions,))
@@ -167,37 +238,66 @@ def _cover_target(action: int, cfg: RunConfig) -> float:
 class LeagueEvaluator:
     """Plays payoff cells on the workers; implements :class:`league.psro.MatchEvaluator` (+ a batched form)."""
 
-    def __init__(self, cfg: RunConfig, trainer: LeagueTrainer, counters: Counters,
-                 recordings: Path | None = None) -> None:
+    def __init__(self, cfg: RunConfig, group: WorkerGroup, policies: Policies, counters: Counters,
+                 recordings: Path | None = None, progress: Any = None) -> None:
         self.cfg = cfg
-        self.trainer = trainer
+        self.group = group
+        self.policies = policies
         self.counters = counters
         self.recordings = recordings
+        self.progress = progress
 
     def evaluate(self, initiator_id: int, responder_id: int, n: int) -> tuple[int, int]:
         return self.evaluate_many([(initiator_id, responder_id)], n)[0]
 
     def _request(self, i: int, j: int, n: int, attempt: int) -> EvalRequest:
-        t = self.trainer
-        return EvalRequest(initiator=t.member_weights("initiator", i), responder=t.member_weights("responder", j),
-                           episodes=n, seed=derive_seed(self.cfg.seed, 3, i, j, attempt),
-                           record=self.cfg.league.record_eval if self.recordings else 0)
+        p = self.policies
+        played = int(p.pool.payoffs.episodes()[i, j])          # re-plays of a cell get fresh seeds
+        record = self.cfg.league.record_eval if self.recordings and played == 0 else 0
+        return EvalRequest(initiator=Mixture.of(p.member("initiator", i)), responder=Mixture.of(p.member("responder", j)),
+                           episodes=n, seed=derive_seed(self.cfg.seed, 3, i, j, played, attempt), record=record)
+
+    def play(self, requests: Sequence[EvalRequest], kind: str = "eval") -> list[EvalResult | Lost]:
+        """Evaluation requests on the workers; a request lost with a worker is replayed once. ``kind``
+        (``eval``: payoff cells, ``trace``, ``exploit``) says which counter the episodes go to."""
+        results = self.group.map("evaluate", requests, progress=self.progress)
+        lost = [i for i, r in enumerate(results) if isinstance(r, Lost)]
+        if lost:
+            self.counters.lost_episodes += sum(requests[i].episodes for i in lost)
+            again = self.group.map("evaluate", [requests[i] for i in lost])
+            for i, r in zip(lost, again, strict=True):
+                results[i] = r
+                if isinstance(r, Lost):
+                    self.counters.lost_episodes += requests[i].episodes
+        c = self.counters
+        for r in results:
+            if isinstance(r, EvalResult):
+                c.env_steps += sum(e.sim_steps for e in r.episodes)
+                if kind == "eval":
+                    c.eval_episodes += r.n
+                    c.count(c.outcomes_eval, r.episodes)
+                elif kind == "trace":
+                    c.trace_episodes += r.n
+                else:
+                    c.exploit_episodes += r.n
+        return results
+
+    def play_split(self, initiator: Mixture, responder: Mixture, episodes: int, seed: int,
+                   kind: str) -> list[EpisodeStats]:
+        """``episodes`` episodes of the pair split over the workers; the episodes that came back."""
+        w = self.group.num_workers
+        shares = [episodes // w + (1 if i < episodes % w else 0) for i in range(w)]
+        reqs = [EvalRequest(initiator, responder, n, derive_seed(seed, i)) for i, n in enumerate(shares) if n]
+        return [e for r in self.play(reqs, kind) if isinstance(r, EvalResult) for e in r.episodes]
 
     def evaluate_many(self, cells: Sequence[tuple[int, int]], n: int) -> list[tuple[int, int]]:
-        """Evaluate cells in parallel over the workers; a cell lost with a dead worker is replayed once."""
-        results = self.trainer.group.evaluate([self._request(i, j, n, 0) for i, j in cells])
+        """Evaluate cells in parallel over the workers (a cell lost with a dead worker is replayed once)."""
+        results = self.play([self._request(i, j, n, 0) for i, j in cells])
         out: list[tuple[int, int]] = []
         for (i, j), res in zip(cells, results, strict=True):
             if isinstance(res, Lost):
-                self.counters.lost_episodes += res.episodes
-                res = self.trainer.group.evaluate([self._request(i, j, n, 1)])[0]
-                if isinstance(res, Lost):
-                    self.counters.lost_episodes += res.episodes
-                    out.append((0, 0))
-                    continue
-            assert isinstance(res, EvalResult)
-            self.counters.eval_episodes += res.n
-            self.counters.env_steps += sum(e.sim_steps for e in res.episodes)
+                out.append((0, 0))
+                continue
             self._record(i, j, res)
             out.append((res.saves, res.n))
         return out
@@ -216,4 +316,5 @@ class LeagueEvaluator:
 
 def _summary(stats: EpisodeStats, i: int, j: int, e: int) -> dict[str, object]:
     return {"outcome": stats.outcome, "side": stats.side, "episode": e, "initiator_member": i,
-            "responder_member": j, "switches": stats.switches, "decisions": stats.decisions}
+            "responder_member": j, "switches": stats.switches, "decisions": stats.decisions,
+            "keeper_at_contact": stats.keeper}

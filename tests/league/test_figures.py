@@ -23,7 +23,7 @@ def synthetic_metrics(n: int = 50, seed: int = 0) -> list[dict]:
             "save_rate_vs_archive": 0.4 + 0.004 * it if it % 10 == 0 else None,
             "initiator/entropy": 0.69 * math.exp(-it / 50),
             "responder/entropy": 1.09 * math.exp(-it / 40),
-            "nashconv": 2 * math.exp(-it / 25) if it % 5 == 0 else None,
+            "restricted_nashconv": 2 * math.exp(-it / 25) if it % 5 == 0 else None,
             "pool_initiator": 1 + it // 5,
             "pool_responder": 1 + it // 5,
         })

@@ -81,3 +81,17 @@ def test_from_dict_rejects_malformed_blobs() -> None:
         PayoffTable.from_dict({**good, "saves": [[0.5]]})
     with pytest.raises(ValueError, match="format"):
         PayoffTable.from_dict({**good, "format": 99})
+
+
+def test_jeffreys_intervals_and_wide_cells() -> None:
+    t = PayoffTable(2, 2)
+    t.record(0, 0, saved=4, n=8)
+    t.record(0, 1, saved=40, n=80)
+    t.record(1, 0, saved=0, n=8)
+    lo, hi = t.intervals()
+    assert lo[0, 0] == pytest.approx(0.1990, abs=1e-3) and hi[0, 0] == pytest.approx(0.8010, abs=1e-3)
+    assert hi[0, 1] - lo[0, 1] < hi[0, 0] - lo[0, 0]            # more episodes, narrower
+    assert lo[1, 0] == pytest.approx(0.0, abs=1e-3) and 0.1 < hi[1, 0] < 0.3
+    assert np.isnan(lo[1, 1]) and np.isinf(t.halfwidths()[1, 1])
+    assert t.wide_cells(0.2) == [(0, 0)]                           # unplayed cells are missing, not wide
+    assert t.wide_cells(0.05) == [(0, 0), (0, 1), (1, 0)]

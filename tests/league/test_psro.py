@@ -76,7 +76,8 @@ def _loop(tmp_path: Path, trainer_cls: type, **cfg: object) -> tuple[PSROLoop, L
     pool = LocalPolicyPool(tmp_path / "pool")
     trainer = trainer_cls(pool, RPS) if trainer_cls is BestResponseTrainer else trainer_cls()
     evaluator = MatrixEvaluator(pool, RPS)
-    config = LeagueConfig(**{"meta_solver": "nash", "snapshot_every": 1, "eval_episodes": 8, **cfg})  # type: ignore[arg-type]
+    config = LeagueConfig(**{"meta_solver": "nash", "snapshot_every": 1, "eval_episodes": 8,  # type: ignore[arg-type]
+                             "max_cell_halfwidth": 1.0, **cfg})
     return PSROLoop(config, pool, trainer, evaluator), pool
 
 
@@ -98,14 +99,14 @@ def test_three_named_steps_fill_the_game_and_nash_is_uniform(tmp_path: Path) -> 
     last = history[-1]
     np.testing.assert_allclose(last.meta_strategy.initiator, [1 / 3] * 3, atol=1e-9)
     np.testing.assert_allclose(last.meta_strategy.responder, [1 / 3] * 3, atol=1e-9)
-    assert last.nashconv == pytest.approx(0.0, abs=1e-9)
+    assert last.restricted_nashconv == pytest.approx(0.0, abs=1e-9)
     assert last.meta_value == pytest.approx(0.5)
     assert [s.cells_evaluated for s in history] == [1, 3, 5]  # only the new row and column each time
     assert loop.evaluator.calls == 9  # type: ignore[attr-defined]
     assert [m.parent_id for m in pool.members("responder")] == [None, 0, 1]
     assert [m.learner_iteration for m in pool.members("initiator")] == [0, 1, 2]
     # NashConv is measured on each iteration's empirical game, which the nash solver solves exactly.
-    assert all(s.nashconv == pytest.approx(0.0, abs=1e-9) for s in history)
+    assert all(s.restricted_nashconv == pytest.approx(0.0, abs=1e-9) for s in history)
 
 
 def test_best_response_psro_converges_on_rps(tmp_path: Path) -> None:
@@ -118,7 +119,7 @@ def test_best_response_psro_converges_on_rps(tmp_path: Path) -> None:
     for i, p in enumerate(strategy.initiator):
         dist[_action(pool, "initiator", i)] += p
     np.testing.assert_allclose(dist, [1 / 3] * 3, atol=1e-9)
-    assert history[-1].nashconv == pytest.approx(0.0, abs=1e-9)
+    assert history[-1].restricted_nashconv == pytest.approx(0.0, abs=1e-9)
 
 
 def test_snapshot_every_and_archive(tmp_path: Path) -> None:
@@ -140,7 +141,7 @@ def test_other_solvers_run(tmp_path: Path, solver: str) -> None:
     loop, _ = _loop(tmp_path, CyclingTrainer, iterations=2, meta_solver=solver, replicator_steps=500)
     last = loop.run()[-1]
     np.testing.assert_allclose(last.meta_strategy.initiator, [1 / 3] * 3, atol=0.02)
-    assert last.nashconv < 0.05
+    assert last.restricted_nashconv < 0.05
 
 
 def test_state_dict_round_trip_resumes(tmp_path: Path) -> None:
@@ -156,7 +157,26 @@ def test_state_dict_round_trip_resumes(tmp_path: Path) -> None:
     np.testing.assert_allclose(resumed.meta_strategy.initiator, loop.meta_strategy.initiator)
     history = resumed.run()
     assert [s.iteration for s in history] == [0, 1, 2, 3]
-    assert IterationStats.from_dict(history[-1].to_dict()).nashconv == history[-1].nashconv
+    assert IterationStats.from_dict(history[-1].to_dict()).restricted_nashconv == history[-1].restricted_nashconv
+
+
+def test_wide_cells_are_replayed_until_their_intervals_are_narrow(tmp_path: Path) -> None:
+    """A cell whose Jeffreys half-width exceeds max_cell_halfwidth is played eval_episodes more, before the
+    meta-solve, until it does not (or reaches max_cell_episodes); decided cells (rates 0 and 1) are not."""
+    loop, pool = _loop(tmp_path, CyclingTrainer, iterations=1, max_cell_halfwidth=0.2, max_cell_episodes=64)
+    loop.run()
+    table = pool.payoffs
+    n, hw = table.episodes(), table.halfwidths()
+    assert (hw <= 0.2).all()
+    even = np.isclose(RPS[:2, :2], 0.5)      # members play actions 0 and 1
+    assert (n[even] == 24).all()                 # 4/8 -> 8/16 -> 12/24: half-width 0.32, 0.23, 0.19
+    assert (n[~even] == 8).all()                 # 0/8 and 8/8 are narrow at once
+    lo, hi = table.intervals()
+    assert np.all(lo < hi) and np.all(lo[even] < 0.5) and np.all(hi[even] > 0.5)
+    capped, pool2 = _loop(tmp_path / "capped", CyclingTrainer, iterations=1, max_cell_halfwidth=0.05,
+                          max_cell_episodes=16)
+    capped.run()
+    assert pool2.payoffs.episodes().max() == 16      # replay stops at the cap
 
 
 def test_bad_evaluator_results_are_rejected(tmp_path: Path) -> None:

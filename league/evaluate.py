@@ -1,0 +1,129 @@
+"""Play any policy of a run against any other, or against a scripted shooter.
+
+``python -m league.evaluate RUN_DIR --responder latest|ID|meta --initiator latest|ID|meta|nominal|feint
+--episodes N --seed S [--local] [--json]``
+
+- ``latest``: the newest pool member of the role; ``ID``: pool member ``ID``; ``meta``: the run's meta-strategy
+  over the pool (the configured solver on the pool's payoffs; one member drawn per episode);
+- ``nominal``: a scripted initiator that aims at one region, drawn per episode, at every decision;
+  ``feint``: the same with one late switch to the next region, :data:`actors.scripted.FEINT_LEAD_S` before
+  the contact time of a nominal episode played first.
+
+Prints ``save_rate`` with its Jeffreys 95 % interval, the outcomes, the concentration ``m``, revisions per
+episode and the coverage cells (:func:`league.metrics.episode_metrics`). A role's choice that names no
+member, a missing run directory or bad numbers are one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from actors.rollout import Mixture, PolicyRef
+from actors.scripted import SCRIPTED, feint_decision
+from configs.loader import exit_on_config_error
+from configs.schema import RunConfig
+from league.metrics import episode_metrics
+from league.pool import LocalPolicyPool, PoolError
+from league.trainer import Counters, LeagueEvaluator, Policies, derive_seed
+
+
+def check_choice(role: str, choice: str, pool: LocalPolicyPool) -> str | None:
+    """Why ``choice`` names no policy of ``role`` in ``pool`` (None when it does)."""
+    scripted = role == "initiator" and choice in SCRIPTED
+    if choice in ("latest", "meta") or scripted or (choice.isdigit() and int(choice) < pool.size(role)):
+        return None
+    extra = ", nominal, feint" if role == "initiator" else ""
+    return f"--{role} {choice!r}: not latest, meta{extra} or a member id below {pool.size(role)}"
+
+
+def choose(role: str, choice: str, pool: LocalPolicyPool, policies: Policies, meta: Any,
+           switch_decision: int | None) -> Mixture:
+    """The policy mixture ``choice`` names for ``role`` (module docstring; checked by :func:`check_choice`)."""
+    problem = check_choice(role, choice, pool)
+    if problem:
+        raise ValueError(problem)
+    if choice == "latest":
+        return Mixture.of(policies.member(role, pool.latest(role).member_id))
+    if choice == "meta":
+        return policies.mixture(role, getattr(meta, role))
+    if choice in SCRIPTED:
+        return Mixture.of(PolicyRef("initiator", scripted=choice, switch_decision=switch_decision))
+    return Mixture.of(policies.member(role, int(choice)))
+
+
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m league.evaluate", description=__doc__.splitlines()[0])
+    ap.add_argument("run_dir", help="a league run directory")
+    ap.add_argument("--responder", default="latest", help="latest | ID | meta")
+    ap.add_argument("--initiator", default="latest", help="latest | ID | meta | nominal | feint")
+    ap.add_argument("--episodes", type=int, default=40, help="evaluation episodes")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the episodes")
+    ap.add_argument("--local", action="store_true", help="run in this process (no Ray)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    if args.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    from league.run import RunError, open_run
+    from league.workers import connect_ray, make_rollout_group
+
+    args = _parse(argv)
+    with exit_on_config_error():
+        try:
+            cfg, pool = open_run(Path(args.run_dir))
+        except (RunError, PoolError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        for role in ("responder", "initiator"):
+            problem = check_choice(role, getattr(args, role), pool)
+            if problem:
+                print(f"error: {problem}", file=sys.stderr)
+                return 2
+        if not args.local:
+            connect_ray(cfg)
+        group = make_rollout_group(cfg, local=args.local)
+        try:
+            out = evaluate(cfg, pool, group, args)
+        finally:
+            group.close()
+            if not args.local:
+                import ray
+
+                ray.shutdown()
+    if args.json:
+        print(json.dumps(out))
+    else:
+        s = out["save_rate"]
+        print(f"save rate {s['value']:.3f} [{s['lo']:.3f}, {s['hi']:.3f}] ({s['k']}/{s['n']})  outcomes "
+              f"{out['outcomes']}  m {out['concentration_m']}  revisions/episode {out['revisions_per_episode']:.2f}")
+    return 0
+
+
+def evaluate(cfg: RunConfig, pool: LocalPolicyPool, group: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """Play the chosen pair for ``args.episodes`` episodes and return the metrics (JSON-able)."""
+    from league.exploit import final_meta_strategy
+
+    policies = Policies(pool, group)
+    meta = final_meta_strategy(cfg, pool)
+    switch = None
+    if args.initiator == "feint":
+        t_contact = float(group.map("nominal_contact", [derive_seed(args.seed, 9)])[0])
+        switch = feint_decision(t_contact, cfg.env.timing.decision_hz)
+    pair = {role: choose(role, getattr(args, role), pool, policies, meta, switch)
+            for role in ("initiator", "responder")}
+    evaluator = LeagueEvaluator(cfg, group, policies, Counters())
+    eps = evaluator.play_split(pair["initiator"], pair["responder"], args.episodes, derive_seed(args.seed, 8), "eval")
+    out = episode_metrics(eps, cfg.env.pitch.num_regions)
+    return {"run_dir": str(args.run_dir), "responder": args.responder, "initiator": args.initiator,
+            "seed": args.seed, "feint_switch_decision": switch, **out}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

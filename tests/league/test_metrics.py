@@ -1,0 +1,65 @@
+"""Physical-trace metrics: concentration, revisions, coverage cells by the keeper's body at contact."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from actors.env import EpisodeResult
+from actors.rollout import EpisodeStats, keeper_class
+from configs.schema import PitchConfig
+from league.metrics import episode_metrics
+
+PITCH = PitchConfig()
+
+
+def _ep(outcome: str, side: int, keeper: str, switches: int = 0, actions=(), t_contact=math.nan) -> EpisodeStats:
+    return EpisodeStats(outcome, side, 0, 0, switches, len(actions), 100, tuple(actions), (True,) * len(actions),
+                        keeper, t_contact, 10.0)
+
+
+def test_counts_and_rates():
+    eps = ([_ep("save", 0, "matched", 2)] * 3 + [_ep("goal", 0, "other", 4)] * 2 + [_ep("goal", 1, "ready")]
+           + [_ep("save", 1, "ready")] * 3 + [_ep("miss", -2, "")])
+    m = episode_metrics(eps, 2)
+    assert m["episodes"] == 10
+    assert (m["save_rate"]["k"], m["save_rate"]["n"]) == (7, 10)       # a miss counts for the keeper
+    assert m["save_rate"]["lo"] < 0.7 < m["save_rate"]["hi"]
+    assert m["outcomes"] == {"goal": 3, "save": 6, "miss": 1, "fall": 0, "timeout": 0}
+    assert m["concentration_m"] == pytest.approx(5 / 9)              # sides 0 x5, 1 x4; the miss is left out
+    assert m["revisions_per_episode"] == pytest.approx((3 * 2 + 2 * 4) / 10)
+    cells = m["coverage_cells"]
+    assert (cells["p1"]["k"], cells["p1"]["n"]) == (3, 3)
+    assert (cells["p2"]["k"], cells["p2"]["n"]) == (0, 2)
+    assert (cells["pC"]["k"], cells["pC"]["n"]) == (3, 4)
+
+
+def test_wait_and_read_shares():
+    # contact at 1.0 s (decision 10): decisions 0..9 before, 10..12 in the read window
+    waiting = _ep("save", 1, "ready", actions=[0] * 10 + [2, 2, 2, 0], t_contact=1.0)
+    eager = _ep("goal", 0, "other", actions=[2] * 10 + [1, 2, 2, 2], t_contact=1.0)
+    m = episode_metrics([waiting, eager], 2)
+    assert m["responder_wait"] == pytest.approx(10 / 20)
+    assert m["responder_read"] == pytest.approx(4 / 6)      # covers of the ball's side (1 + side) in the window
+    assert episode_metrics([], 2)["save_rate"]["value"] is None
+
+
+def _result(y: float, vy: float, side: int) -> EpisodeResult:
+    base = EpisodeResult(seed=0, beta=0.8, outcome="goal", side=side, crossing_y=0.0, crossing_z=0.1,
+                         ball_speed=8.0, contact_speed=3.0, t_contact=2.2, t_cross=3.2, t_block=math.nan,
+                         sim_steps=1, decisions=1, switches=0, keeper_fell=False, keeper_contact_y=0.0,
+                         keeper_contact_vy=0.0, assist_impulse_g1=0.0, assist_impulse_go2=0.0,
+                         assist_angular_impulse_g1=0.0, assist_angular_impulse_go2=0.0, max_torque_ratio=0.0)
+    return replace(base, keeper_contact_y=y, keeper_contact_vy=vy)
+
+
+@pytest.mark.parametrize("y,vy,side,want", [
+    (0.0, 0.0, 0, "ready"), (-0.003, 0.05, 1, "ready"),       # still in its stance
+    (-0.03, -0.8, 0, "matched"), (0.02, 0.75, 1, "matched"),   # pushing off toward the ball's side
+    (-0.6, 0.0, 1, "other"), (0.3, 0.9, 0, "other"),           # down on / flying to the other side
+    (0.0, 0.0, -2, ""), (math.nan, math.nan, 0, ""),          # no region / no contact
+])
+def test_keeper_class_from_the_base_motion(y, vy, side, want):
+    assert keeper_class(_result(y, vy, side), PITCH) == want
