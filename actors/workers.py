@@ -127,11 +127,6 @@ def ensure_ray(num_cpus: int) -> bool:
     return True
 
 
-def code_root() -> str:
-    """Where this process imports the framework from (tests compare a Ray worker's answer with the driver's)."""
-    return CODE_ROOT
-
-
 # ----------------------------------------------------------------------------------------------- process backend
 _PROCESS_WORKER: Any = None
 
@@ -379,4 +374,4 @@ def _as_done(futs: dict[Future, int]) -> Iterator[tuple[Future, int]]:
 
 
 __all__ = ["BACKENDS", "CODE_ROOT", "Lost", "Stored", "WorkerFailure", "WorkerGroup", "WorkerSpec",
-           "code_root", "ensure_ray", "ray_runtime_env", "store"]
+           "ensure_ray", "ray_runtime_env", "store"]

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from actors.rollout import RolloutWorker
-from actors.workers import Lost, WorkerFailure, WorkerGroup, WorkerSpec, ray_runtime_env
+from actors.workers import CODE_ROOT, Lost, WorkerFailure, WorkerGroup, WorkerSpec, ray_runtime_env
 from configs.loader import ConfigError
 from configs.schema import RunConfig
 
@@ -49,8 +49,15 @@ def make_rollout_group(cfg: RunConfig, local: bool, run_dir: Path | None = None)
     pid_dir = str(run_dir / "workers") if run_dir and not local else None
     spec = WorkerSpec(RolloutWorker, (cfg.env, cfg.learner), {"num_envs": w.envs_per_worker, "pid_dir": pid_dir},
                       index_kw="worker_index")
-    return WorkerGroup(spec, w.num_workers, "serial" if local else "ray", cpus=w.cpus_per_worker,
-                       max_restarts=w.max_restarts)
+    group = WorkerGroup(spec, w.num_workers, "serial" if local else "ray", cpus=w.cpus_per_worker,
+                        max_restarts=w.max_restarts)
+    if not local:
+        roots = set(group.call_all("code_root"))
+        if roots != {CODE_ROOT}:
+            group.close()
+            raise WorkerFailure(f"the Ray workers import the project from {sorted(roots)}, this driver from "
+                                f"{CODE_ROOT}; start the cluster with PYTHONPATH={CODE_ROOT}")
+    return group
 
 
 def _answers(address: str, timeout: float = 3.0) -> bool:

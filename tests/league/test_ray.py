@@ -51,11 +51,14 @@ def test_sigkill_of_a_worker_is_survived_and_counted(tmp_path):
 
 
 def test_connects_to_a_running_cluster(tmp_path):
+    """A cluster started elsewhere (another directory, no PYTHONPATH) still runs this checkout's code on its
+    workers: league.run checks that they import the project from where the driver does."""
     port = _free_port()
     env = {**os.environ, "RAY_ADDRESS": ""}
+    env.pop("PYTHONPATH", None)
     start = subprocess.run([RAY, "start", "--head", "--num-cpus", "2", "--node-ip-address", "127.0.0.1",
                             f"--port={port}", "--include-dashboard=false", "--disable-usage-stats"],
-                           capture_output=True, text=True, timeout=120, env=env)
+                           capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
     assert start.returncode == 0, start.stderr
     try:
         proc = subprocess.run([sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml",

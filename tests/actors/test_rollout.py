@@ -1,0 +1,98 @@
+"""RolloutWorker: one random stream per env slot, masks of decisions that cannot act, scripted shooters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from actors.rollout import CollectRequest, EvalRequest, Mixture, PolicyRef, RolloutWorker
+from actors.workers import Stored
+from configs.loader import load
+from configs.schema import RunConfig
+from learners.model import PolicySpec
+from learners.ppo import PPOLearner
+
+HOLD = ["env.skills.shooter=hold", "env.skills.keeper=hold", "env.timing.max_episode_s=1.0",
+        "env.timing.history_len=2"]
+
+
+def _cfg(extra=()):
+    return load(RunConfig, "configs/smoke.yaml", [*HOLD, *extra])
+
+
+def _policy(worker: RolloutWorker, role: str, seed: int, learner: str = "live") -> PolicyRef:
+    spec: PolicySpec = worker.specs[role]
+    w = PPOLearner(spec, _cfg().learner, total_updates=1, seed=seed).weights()
+    return PolicyRef(role, -1 if learner else 0, 0, Stored(value=w), learner=learner)
+
+
+def _request(worker, episodes=5, explore=0.0):
+    live = _policy(worker, "initiator", 1)
+    opp = _policy(worker, "responder", 2, learner="")
+    return CollectRequest("initiator", episodes, seed=7, live=live, opponents=Mixture.of(opp), explore_std=explore)
+
+
+def test_episodes_do_not_depend_on_how_many_envs_a_worker_steps():
+    """One random stream per env slot: the same request gives the same episodes, in index order, with 1 or 3
+    envs per worker (the live policy acts on batches of different sizes)."""
+    cfg = _cfg()
+    batches = []
+    for n_envs in (1, 3):
+        worker = RolloutWorker(cfg.env, cfg.learner, num_envs=n_envs)
+        head, batch = worker.collect(_request(worker))
+        batches.append((head, batch))
+    (h1, b1), (h3, b3) = batches
+    np.testing.assert_array_equal(b1.actions, b3.actions)
+    np.testing.assert_array_equal(b1.obs, b3.obs)
+    np.testing.assert_allclose(b1.logp, b3.logp, atol=1e-6)
+    assert [e.responder_actions for e in h1.episodes] == [e.responder_actions for e in h3.episodes]
+    assert h1.steps == len(b1) and b1.segment_ends.sum() == 5
+
+
+def test_exploration_offsets_are_drawn_per_episode_and_stored():
+    cfg = _cfg()
+    worker = RolloutWorker(cfg.env, cfg.learner, num_envs=2)
+    _, batch = worker.collect(_request(worker, episodes=3, explore=2.0))
+    assert batch.logit_offsets.shape == (len(batch), 2)
+    starts = np.flatnonzero(np.r_[True, batch.segment_ends[:-1]])
+    for a, b in zip(starts, [*starts[1:], len(batch)], strict=True):
+        assert np.all(batch.logit_offsets[a:b] == batch.logit_offsets[a])    # constant within an episode
+    assert len({tuple(batch.logit_offsets[a]) for a in starts}) == 3
+    _, plain = worker.collect(_request(worker, episodes=3))
+    assert plain.logit_offsets.shape == (len(plain), 0)
+
+
+@pytest.fixture(scope="module")
+def kicked():
+    """Real skills: one episode with a kick (the shooter's decisions after contact cannot act)."""
+    cfg = load(RunConfig, "configs/smoke.yaml", ["env.timing.history_len=2"])
+    worker = RolloutWorker(cfg.env, cfg.learner, num_envs=1)
+    return worker, worker.collect(_request(worker, episodes=1))
+
+
+def test_decisions_after_contact_are_masked(kicked):
+    worker, (head, batch) = kicked
+    ep = head.episodes[0]
+    assert np.isfinite(ep.t_contact)
+    decision_t = np.arange(len(batch)) / worker.cfg.timing.decision_hz
+    np.testing.assert_array_equal(batch.mask, decision_t <= ep.t_contact)
+    assert 0 < batch.mask.sum() < len(batch)
+
+
+def test_scripted_shooters_and_mixtures():
+    cfg = _cfg()
+    worker = RolloutWorker(cfg.env, cfg.learner, num_envs=1)
+    keeper = _policy(worker, "responder", 3, learner="")
+    nominal = Mixture.of(PolicyRef("initiator", scripted="nominal"))
+    res = worker.evaluate(EvalRequest(nominal, Mixture.of(keeper), episodes=6, seed=1, record=2))
+    assert res.n == 6 and len(res.recordings) == 2
+    aims = [{r.shooter_target for r in rec[1:]} for rec in res.recordings]
+    assert all(len(a) == 1 for a in aims)                           # one aim per episode
+    feint = Mixture.of(PolicyRef("initiator", scripted="feint", switch_decision=3))
+    rec = worker.evaluate(EvalRequest(feint, Mixture.of(keeper), episodes=1, seed=1, record=1)).recordings[0]
+    targets = [r.shooter_target for r in rec]
+    assert targets[1] != targets[4] and len(set(targets[4:])) == 1   # one switch, at decision 3
+    with pytest.raises(ValueError):
+        PolicyRef("responder", scripted="nominal")
+    with pytest.raises(ValueError, match="swapped"):
+        worker.evaluate(EvalRequest(Mixture.of(keeper), nominal, episodes=1, seed=0))
