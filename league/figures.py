@@ -1,15 +1,17 @@
-"""Figures of a league run, from its ``metrics.jsonl`` (one JSON object per learner iteration).
+"""Figures of a league run, from its ``metrics.jsonl`` (one JSON object per learner iteration) and
+``summary.json``.
 
-:func:`training_dynamics_figure` draws the paper's "League training dynamics" figure: (a) live save rate,
-(b) initiator switches per episode, (c) responder action std, (d) save rate against the frozen archive,
-all against the learner iteration; then, where the metrics carry them, (e) the policy entropy of both roles
-and (f) NashConv of the meta-strategy with the pool sizes. Missing keys, ``None`` and non-finite values are
-gaps: a series with a few values (the archive evaluation runs only every ``archive_every`` iterations) is
-drawn through the points it has, and a panel with no values says so.
+:func:`training_dynamics_figure` draws the paper's "League training dynamics" panels against the learner
+iteration — (a) save rate (training episodes, and the newest initiator against the newest responder with its
+Jeffreys band), (b) initiator revisions per episode the body could act on, (c) responder action std, (d) save
+rate against the frozen archive — and (e) both policies' entropy and (f) whether the keeper waits before
+contact and covers the ball's side after it, with the concentration m of realized sides (:data:`PANELS`).
+Missing keys, ``None`` and non-finite values are gaps; a panel with no values says so.
+:func:`payoff_figure` draws the empirical payoff matrix with each cell's interval and count.
 
 CLI::
 
-    python -m league.figures RUN_DIR            # writes RUN_DIR/figures/training_dynamics.png
+    python -m league.figures RUN_DIR    # writes RUN_DIR/figures/training_dynamics.png (+ payoff_matrix.png)
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 
 FIGURES_DIR = "figures"
 TRAINING_DYNAMICS_PNG = "training_dynamics.png"
+PAYOFF_PNG = "payoff_matrix.png"
 
 _INIT_COLOR, _RESP_COLOR, _ARCHIVE_COLOR = "#1f77b4", "#d62728", "#2ca02c"
 
@@ -81,18 +84,48 @@ def _empty(ax: Any, what: str) -> None:
             color="0.45", fontsize=9)
 
 
-def _has(metrics: Sequence[Mapping[str, Any]], *keys: str) -> bool:
-    return any(np.isfinite(series(metrics, k)[1]).any() for k in keys)
+def _value_of(row: Mapping[str, Any], key: str, field: str) -> float:
+    v = row.get(key)
+    return _value(v, field) if isinstance(v, Mapping) else math.nan
+
+
+def rate_series(metrics: Sequence[Mapping[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                          np.ndarray]:
+    """(iterations, value, lo, hi) of a ``{value, lo, hi}`` metric (NaN where missing)."""
+    xs, _ = series(metrics, "iteration")
+    order = np.argsort(np.array([_value(r, "iteration") for r in metrics], dtype=float), kind="stable")
+    rows = [metrics[i] for i in order]
+    return xs, *(np.array([_value_of(r, key, f) for r in rows], dtype=float) for f in ("value", "lo", "hi"))
+
+
+# Panels of the training-dynamics figure: (title, y label, y limits, series (key, label, colour)).
+# Panels (a)-(d) are the paper's; (e)-(f) show what the body could act on and what the policies converge to.
+_RATE = (-0.03, 1.03)
+PANELS: tuple[tuple[str, str, tuple[float, float] | None, tuple[tuple[str, str, str], ...]], ...] = (
+    ("save rate", "save rate", _RATE, (("live_save_rate", "training episodes", _RESP_COLOR),
+                                       ("trace_save_rate", "newest vs newest (95 % CI)", "0.25"))),
+    ("initiator revisions per episode (before contact)", "revisions / episode", None,
+     (("switches_per_episode", "training", _INIT_COLOR), ("revisions_per_episode", "newest vs newest", "0.25"))),
+    ("responder action std", "std of responder target (m)", None,
+     (("responder_action_std", "training", _RESP_COLOR),)),
+    ("save rate vs frozen archive", "save rate", _RATE, (("save_rate_vs_archive", "newest responder", _ARCHIVE_COLOR),
+                                                         ("initiator_vs_archive", "newest initiator", _INIT_COLOR))),
+    ("policy entropy", "entropy (nats)", None, (("initiator/entropy", "initiator", _INIT_COLOR),
+                                                ("responder/entropy", "responder", _RESP_COLOR))),
+    ("waiting, reading and concentration", "share", _RATE,
+     (("responder_wait", "keeper defers before contact", _RESP_COLOR),
+      ("responder_read", "keeper covers the ball's side after contact", _ARCHIVE_COLOR),
+      ("concentration_m", "concentration m of realized sides", _INIT_COLOR))),
+)
 
 
 def training_dynamics_figure(metrics: Sequence[Mapping[str, Any]], out_png: str | os.PathLike[str],
                              title: str = "League training dynamics") -> Path:
-    """Render the training-dynamics figure from per-iteration metrics rows to ``out_png``; return its path.
+    """Render the training-dynamics figure (:data:`PANELS`) from per-iteration metrics rows to ``out_png``.
 
-    Reads ``iteration``, ``live_save_rate``, ``switches_per_episode``, ``responder_action_std``,
-    ``save_rate_vs_archive`` and, when present, ``initiator/entropy``, ``responder/entropy``, ``restricted_nashconv``,
-    ``pool_initiator``, ``pool_responder``. Any of them may be missing or None. The PNG is written atomically
-    (temp file, rename); parent folders are created.
+    Any key may be missing or None (a gap); a panel with no values says so. ``trace_save_rate`` is a
+    ``{value, lo, hi}`` dict drawn with its interval band. The PNG is written atomically (temp file, rename);
+    parent folders are created.
     """
     import matplotlib
 
@@ -101,91 +134,75 @@ def training_dynamics_figure(metrics: Sequence[Mapping[str, Any]], out_png: str 
     from matplotlib.ticker import MaxNLocator
 
     rows = list(metrics)
-    extra_entropy = _has(rows, "initiator/entropy", "responder/entropy")
-    extra_nash = _has(rows, "restricted_nashconv", "pool_initiator", "pool_responder")
-    n_panels = 4 + extra_entropy + extra_nash
-    ncols = 3 if n_panels > 4 else 2
-    nrows = math.ceil(n_panels / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, 3.3 * nrows), sharex=True, squeeze=False,
-                             layout="constrained")
-    flat = list(axes.flat)
-    for ax in flat[n_panels:]:
-        ax.set_visible(False)
-    letters = iter("abcdef")
-
-    def panel(ax: Any, name: str, ylabel: str) -> None:
-        ax.set_title(f"({next(letters)}) {name}", loc="left", fontsize=10)
+    fig, axes = plt.subplots(2, 3, figsize=(14.5, 6.8), sharex=True, squeeze=False, layout="constrained")
+    for letter, ax, (name, ylabel, ylim, keys) in zip("abcdef", axes.flat, PANELS, strict=True):
+        ax.set_title(f"({letter}) {name}", loc="left", fontsize=10)
         ax.set_ylabel(ylabel, fontsize=9)
         ax.grid(True, alpha=0.3)
         ax.tick_params(labelsize=8)
-
-    # the four single-series panels: (key, title, y label, colour, y limits (None: from 0), empty-panel note)
-    rate = (-0.03, 1.03)
-    singles = (("live_save_rate", "live save rate", "save rate", _RESP_COLOR, rate, "live_save_rate"),
-               ("switches_per_episode", "initiator switches per episode", "switches / episode", _INIT_COLOR, None,
-                "switches_per_episode"),
-               ("responder_action_std", "responder action std", "std of responder action", _RESP_COLOR, None,
-                "responder_action_std"),
-               ("save_rate_vs_archive", "save rate vs frozen archive", "save rate", _ARCHIVE_COLOR, rate,
-                "archive evaluations"))
-    for ax, (key, name, ylabel, color, ylim, note) in zip(flat, singles, strict=False):
-        panel(ax, name, ylabel)
-        if not _plot(ax, *series(rows, key), color):
-            _empty(ax, note)
-        elif ylim is None:
-            ax.set_ylim(bottom=0)
-        else:
-            ax.set_ylim(*ylim)
-
-    i = 4
-    if extra_entropy:
-        ax = flat[i]
-        i += 1
-        panel(ax, "policy entropy", "entropy (nats)")
-        drawn = [_plot(ax, *series(rows, "initiator/entropy"), _INIT_COLOR, "initiator"),
-                 _plot(ax, *series(rows, "responder/entropy"), _RESP_COLOR, "responder")]
-        if any(drawn):
-            ax.legend(fontsize=8, frameon=False)
-            ax.set_ylim(bottom=0)
-    if extra_nash:
-        ax = flat[i]
-        panel(ax, "NashConv and pool size", "NashConv")
-        handles = []
-        nx, ny = series(rows, "restricted_nashconv")
-        if _plot(ax, nx, ny, "0.15", "NashConv"):
-            handles += ax.get_lines()[-1:]
-            # an LP solve leaves NashConv at ~1e-17 where it is zero: keep the axis on a readable scale
-            finite = ny[np.isfinite(ny)]
-            ax.set_ylim(0, max(float(finite.max()) * 1.1 if finite.size else 0.0, 0.05))
-        else:
-            _empty(ax, "restricted_nashconv")
-        if _has(rows, "pool_initiator", "pool_responder"):
-            twin = ax.twinx()
-            twin.tick_params(labelsize=8)
-            twin.set_ylabel("pool members", fontsize=9)
-            # initiator wide and pale under a dashed responder line: both stay visible when the sizes agree
-            pools = (("pool_initiator", _INIT_COLOR, "initiator pool", {"linewidth": 3.0, "alpha": 0.45}),
-                     ("pool_responder", _RESP_COLOR, "responder pool", {"linewidth": 1.2, "linestyle": "--"}))
-            for key, color, label, style in pools:
-                x, y = series(rows, key)
-                ok = np.isfinite(y)
+        drawn = 0
+        for key, label, color in keys:
+            if rows and isinstance(next((r.get(key) for r in rows if r.get(key) is not None), None), Mapping):
+                x, v, lo, hi = rate_series(rows, key)
+                ok = np.isfinite(v)
                 if ok.any():
-                    handles += twin.step(x[ok], y[ok], where="post", color=color, label=label, **style)
-            twin.set_ylim(bottom=0)
-            twin.yaxis.set_major_locator(MaxNLocator(integer=True))
-        if handles:
-            top = twin if _has(rows, "pool_initiator", "pool_responder") else ax
-            top.legend(handles=handles, labels=[h.get_label() for h in handles], fontsize=8, framealpha=0.8,
-                       loc="center right")
-
-    for j in range(n_panels):
-        flat[j].xaxis.set_major_locator(MaxNLocator(integer=True))
-        if j + ncols >= n_panels:           # nothing drawn below this panel: label its x axis
-            flat[j].set_xlabel("iteration", fontsize=9)
-            flat[j].tick_params(labelbottom=True)
+                    ax.fill_between(x[ok], lo[ok], hi[ok], color=color, alpha=0.15, linewidth=0)
+                    drawn += _plot(ax, x, v, color, label)
+            else:
+                drawn += _plot(ax, *series(rows, key), color, label)
+        if not drawn:
+            _empty(ax, " / ".join(k for k, _, _ in keys))
+        elif len(keys) > 1:
+            ax.legend(fontsize=7, frameon=False)
+        if ylim is not None:
+            ax.set_ylim(*ylim)
+        elif drawn:
+            ax.set_ylim(bottom=0)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    for ax in axes[-1]:
+        ax.set_xlabel("iteration", fontsize=9)
     if not rows:
         fig.text(0.5, 0.5, "no metrics yet", ha="center", va="center", fontsize=12, color="0.4")
     fig.suptitle(title, fontsize=12)
+    return _save(fig, out_png)
+
+
+def payoff_figure(payoff: Mapping[str, Any], out_png: str | os.PathLike[str],
+                  meta: Mapping[str, Sequence[float]] | None = None, title: str = "Empirical payoff matrix") -> Path:
+    """The payoff matrix (save rate of responder member j against initiator member i) with each cell's
+    Jeffreys 95 % interval and episode count, and the meta-strategy along the axes.
+
+    ``payoff`` is ``summary.json``'s ``payoff`` (``save_rate``, ``lo``, ``hi``, ``episodes``)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    rate = np.array([[math.nan if v is None else v for v in row] for row in payoff["save_rate"]], dtype=float)
+    lo = np.array([[math.nan if v is None else v for v in row] for row in payoff["lo"]], dtype=float)
+    hi = np.array([[math.nan if v is None else v for v in row] for row in payoff["hi"]], dtype=float)
+    n = np.array(payoff["episodes"], dtype=int)
+    rows, cols = rate.shape
+    size = max(4.0, 0.95 * max(rows, cols) + 2.5)
+    fig, ax = plt.subplots(figsize=(size + 1.2, size), layout="constrained")
+    im = ax.imshow(rate, vmin=0, vmax=1, cmap="RdYlGn", origin="upper")
+    for i in range(rows):
+        for j in range(cols):
+            text = "—" if n[i, j] == 0 else f"{rate[i, j]:.2f}\n[{lo[i, j]:.2f}, {hi[i, j]:.2f}]\nn={n[i, j]}"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7 if max(rows, cols) > 6 else 8)
+    xl = [f"R{j}" + (f"\n{meta['responder'][j]:.2f}" if meta else "") for j in range(cols)]
+    yl = [f"I{i}" + (f" {meta['initiator'][i]:.2f}" if meta else "") for i in range(rows)]
+    ax.set_xticks(range(cols), xl, fontsize=8)
+    ax.set_yticks(range(rows), yl, fontsize=8)
+    ax.set_xlabel("responder member (meta-strategy probability)" if meta else "responder member", fontsize=9)
+    ax.set_ylabel("initiator member (meta-strategy probability)" if meta else "initiator member", fontsize=9)
+    fig.colorbar(im, ax=ax, shrink=0.8, label="save rate (Jeffreys 95 % interval, episodes)")
+    ax.set_title(title, fontsize=11)
+    return _save(fig, out_png)
+
+
+def _save(fig: Any, out_png: str | os.PathLike[str]) -> Path:
+    import matplotlib.pyplot as plt
 
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -230,10 +247,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = training_dynamics_figure(load_metrics(metrics_path),
                                    args.out or run_dir / FIGURES_DIR / TRAINING_DYNAMICS_PNG)
     print(out)
+    summary = run_dir / "summary.json"
+    if summary.is_file() and not args.out:
+        data = json.loads(summary.read_text())
+        print(payoff_figure(data["payoff"], run_dir / FIGURES_DIR / PAYOFF_PNG, data.get("meta_strategy")))
     return 0
 
 
-__all__ = ["FIGURES_DIR", "TRAINING_DYNAMICS_PNG", "load_metrics", "main", "series", "training_dynamics_figure"]
+__all__ = ["FIGURES_DIR", "PANELS", "PAYOFF_PNG", "TRAINING_DYNAMICS_PNG", "load_metrics", "main", "payoff_figure",
+           "rate_series", "series", "training_dynamics_figure"]
 
 if __name__ == "__main__":
     raise SystemExit(main())

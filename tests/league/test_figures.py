@@ -23,9 +23,11 @@ def synthetic_metrics(n: int = 50, seed: int = 0) -> list[dict]:
             "save_rate_vs_archive": 0.4 + 0.004 * it if it % 10 == 0 else None,
             "initiator/entropy": 0.69 * math.exp(-it / 50),
             "responder/entropy": 1.09 * math.exp(-it / 40),
-            "restricted_nashconv": 2 * math.exp(-it / 25) if it % 5 == 0 else None,
-            "pool_initiator": 1 + it // 5,
-            "pool_responder": 1 + it // 5,
+            "trace_save_rate": {"value": 0.5, "lo": 0.3, "hi": 0.7, "k": 6, "n": 12} if it % 2 else None,
+            "revisions_per_episode": 3.0 * math.exp(-it / 20),
+            "responder_wait": 0.33 + 0.6 * (1 - math.exp(-it / 20)),
+            "responder_read": 0.3 + 0.5 * (1 - math.exp(-it / 30)),
+            "concentration_m": 0.5 + 0.1 * math.exp(-it / 10),
         })
     rows[6]["live_save_rate"] = None
     rows[7]["switches_per_episode"] = float("nan")
@@ -51,9 +53,18 @@ def test_full_figure(tmp_path):
 def test_minimal_and_empty_metrics(tmp_path):
     only_some = [{"iteration": i, "live_save_rate": 0.5} for i in range(3)] + [{"live_save_rate": None}]
     w, h = png_size(training_dynamics_figure(only_some, tmp_path / "min.png"))
-    assert w < 1500 and h > 500                                  # 2 x 2 panels
     w_empty, _ = png_size(training_dynamics_figure([], tmp_path / "empty.png"))
-    assert w_empty == w
+    assert w_empty == w and w > h                                # the same 3 x 2 layout, gaps say so
+
+
+def test_payoff_figure_shows_every_cell(tmp_path):
+    from league.figures import payoff_figure
+
+    payoff = {"save_rate": [[0.5, None], [1.0, 0.25]], "lo": [[0.2, None], [0.8, 0.1]],
+              "hi": [[0.8, None], [1.0, 0.5]], "episodes": [[8, 0], [8, 16]]}
+    out = payoff_figure(payoff, tmp_path / "p.png", {"initiator": [0.5, 0.5], "responder": [1.0, 0.0]})
+    w, h = png_size(out)
+    assert w > 400 and h > 400 and out.stat().st_size > 10_000
 
 
 def test_series_sorts_and_fills_gaps():
