@@ -15,6 +15,11 @@ league:
   eval_episodes: 2
   episodes_per_iter: 4
   record_eval: 1
+  max_cell_halfwidth: 0.45
+  max_cell_episodes: 4
+  trace_episodes: 2
+  exploit_iterations: 1
+  exploit_episodes: 2
 workers:
   num_workers: 1
   envs_per_worker: 2

@@ -91,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
         group = make_rollout_group(cfg, local=args.local)
         try:
             out = evaluate(cfg, pool, group, args)
+        except ValueError as err:            # a feint against skills that never kick
+            print(f"error: {err}", file=sys.stderr)
+            return 2
         finally:
             group.close()
             if not args.local:

@@ -237,7 +237,8 @@ def metrics_line(lg: League, stats: IterationStats, wall: float, it_wall: float)
         t = lg.trace
         line.update({"trace_save_rate": t["save_rate"], "trace_outcomes": t["outcomes"],
                      "concentration_m": t["concentration_m"], "revisions_per_episode": t["revisions_per_episode"],
-                     "coverage_cells": t["coverage_cells"]})
+                     "coverage_cells": t["coverage_cells"], "responder_wait": t["responder_wait"],
+                     "responder_read": t["responder_read"]})
     for role, metrics in rep.learner.items():
         for k, v in metrics.items():
             line[f"{role}/{k}"] = _num(v)
@@ -413,7 +414,7 @@ def run(args: argparse.Namespace) -> int:
             else None
         out = summary(lg, time.perf_counter() - t_start, "local" if args.local else "ray", exploit)
         atomic_write_json(run_dir / "summary.json", out)
-        figure(run_dir)
+        figure(run_dir, out)
         if exploit:
             print(f"[league] exploitability first {exploit['first']['value']:.3f} "
                   f"[{exploit['first']['lo']:.3f}, {exploit['first']['hi']:.3f}], last {exploit['last']['value']:.3f} "
@@ -433,16 +434,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def figure(run_dir: Path) -> None:
-    lines = [json.loads(s) for s in (run_dir / "metrics.jsonl").read_text().splitlines() if s.strip()]
-    if not lines:
-        return
-    try:
-        from league.figures import training_dynamics_figure
-    except ImportError:
-        return
-    (run_dir / "figures").mkdir(exist_ok=True)
-    training_dynamics_figure(lines, run_dir / "figures" / "training_dynamics.png")
+def figure(run_dir: Path, out: dict[str, Any]) -> None:
+    from league.figures import load_metrics, payoff_figure, training_dynamics_figure
+
+    training_dynamics_figure(load_metrics(run_dir / "metrics.jsonl"), run_dir / "figures" / "training_dynamics.png")
+    payoff_figure(out["payoff"], run_dir / "figures" / "payoff_matrix.png", out["meta_strategy"])
 
 
 def main(argv: list[str] | None = None) -> int:

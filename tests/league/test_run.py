@@ -29,15 +29,31 @@ def test_local_run_writes_the_run_directory(tmp_path):
         assert (d / name).exists(), name
     summary = json.loads((d / "summary.json").read_text())
     for key in ("iterations", "env_steps", "episodes", "lost_episodes", "pool_size", "payoff",
-                "meta_strategy", "nashconv", "save_rate_vs_archive"):
+                "meta_strategy", "restricted_nashconv", "save_rate_vs_archive", "outcomes", "trace",
+                "exploitability"):
         assert key in summary
     assert summary["iterations"] == 3 and summary["lost_episodes"] == 0
     assert summary["pool_size"] == {"initiator": 4, "responder": 4}
-    lines = (d / "metrics.jsonl").read_text().splitlines()
-    assert [json.loads(s)["iteration"] for s in lines] == [1, 2, 3]
+    lines = [json.loads(s) for s in (d / "metrics.jsonl").read_text().splitlines()]
+    assert [x["iteration"] for x in lines] == [1, 2, 3]
     assert "[league] it 3/3" in proc.stdout
     assert summary["episodes"] == 24 and summary["env_steps"] > 0
-    assert sum(sum(row) for row in summary["payoff"]["episodes"]) == summary["eval_episodes"]
+    payoff = summary["payoff"]
+    assert sum(sum(row) for row in payoff["episodes"]) == summary["eval_episodes"]
+    assert all(lo <= hi for rl, rh in zip(payoff["lo"], payoff["hi"], strict=True)
+               for lo, hi in zip(rl, rh, strict=True))
+    assert max(max(row) for row in payoff["episodes"]) == 4            # wide cells were re-played (2 -> 4)
+    assert sum(summary["outcomes"]["eval"].values()) == summary["eval_episodes"]
+    assert sum(summary["outcomes"]["train"].values()) == summary["episodes"]
+    assert set(summary["outcomes"]["eval"]) == {"goal", "save", "miss", "fall", "timeout"}
+    for line in lines:                                                 # physical traces every iteration
+        assert line["trace_save_rate"]["n"] == 2 and "concentration_m" in line
+        assert set(line["coverage_cells"]) == {"p1", "p2", "pC"} and line["revisions_per_episode"] >= 0
+    exploit = summary["exploitability"]
+    for which in ("first", "last"):
+        e = exploit[which]
+        assert e["lo"] <= e["value"] <= e["hi"] and len(e["br_curves"]["responder"]) == 1
+    assert (d / "figures" / "payoff_matrix.png").read_bytes()[:4] == b"\x89PNG"
     recordings = sorted((d / "recordings").glob("*.mcap"))
     assert recordings, "evaluation episodes are recorded"
     from league.recording import read_episode_mcap

@@ -1,0 +1,73 @@
+"""league.evaluate and league.exploit on a tiny finished run: JSON output, bad input is one line and exit 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+FAST = ["env.skills.shooter=hold", "env.skills.keeper=hold", "env.timing.max_episode_s=1.0",
+        "league.record_eval=0", "league.exploit_iterations=0"]
+
+
+def _run(module: str, *args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli") / "run"
+    proc = _run("league.run", "--config", "configs/smoke.yaml", "--local", "--run-dir", str(d), *FAST)
+    assert proc.returncode == 0, proc.stderr
+    return d
+
+
+@pytest.mark.parametrize("responder,initiator", [("latest", "nominal"), ("meta", "latest"), ("0", "meta")])
+def test_evaluate_prints_the_save_rate_with_its_interval(run_dir, responder, initiator):
+    proc = _run("league.evaluate", str(run_dir), "--responder", responder, "--initiator", initiator,
+                "--episodes", "4", "--seed", "3", "--local", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    s = out["save_rate"]
+    assert s["n"] == 4 and s["lo"] <= s["value"] and s["lo"] < s["hi"]
+    assert sum(out["outcomes"].values()) == 4 and out["outcomes"]["timeout"] == 4     # hold skills never kick
+    assert "concentration_m" in out and out["revisions_per_episode"] >= 0
+    assert set(out["coverage_cells"]) == {"p1", "p2", "pC"}
+    assert (out["feint_switch_decision"] is None) == (initiator != "feint")
+    again = _run("league.evaluate", str(run_dir), "--responder", responder, "--initiator", initiator,
+                 "--episodes", "4", "--seed", "3", "--local", "--json")
+    assert json.loads(again.stdout) == out                       # same seed, same episodes
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--responder", "99"], "--responder '99'"),
+    (["--responder", "nominal"], "--responder 'nominal'"),
+    (["--initiator", "sideways"], "--initiator 'sideways'"),
+    (["--initiator", "feint"], "nominal contact time"),          # the hold shooter never kicks
+])
+def test_evaluate_bad_choices_exit_2(run_dir, args, needle):
+    proc = _run("league.evaluate", str(run_dir), *args, "--episodes", "2", "--local")
+    assert proc.returncode == 2 and needle in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_evaluate_and_exploit_refuse_a_directory_that_is_no_run(tmp_path):
+    for module in ("league.evaluate", "league.exploit"):
+        proc = _run(module, str(tmp_path), "--local")
+        assert proc.returncode == 2 and "not a run directory" in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_exploit_reports_first_gains_and_intervals(run_dir):
+    proc = _run("league.exploit", str(run_dir), "--iterations", "1", "--episodes", "4", "--local", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    e = out["exploitability"]
+    # hold skills: every episode is a timeout, saved whoever plays; nobody can gain
+    assert e["value"] == 0.0 and e["lo"] < 0 < e["hi"]
+    assert e["br_responder_save_rate"]["n"] == 4 and e["meta_save_rate"]["k"] == 4
+    assert out["iterations"] == 1 and len(e["br_curves"]["initiator"]) == 1
+    bad = _run("league.exploit", str(run_dir), "--iterations", "0", "--local")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
