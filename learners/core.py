@@ -9,8 +9,8 @@ Calling loop of one role (what ``league.run`` does; Acme style)::
     policy = TorchPolicy(spec, learner.weights())            # a rollout worker holds one of these
     for it in range(iterations):
         weights = learner.weights()                          # Weights(version, tensors), read-only numpy
-        chunks = [worker.collect(weights) for worker in workers]  # each pulls weights by version
-        batch = TrajectoryBatch.concatenate(chunks)          # learners.storage
+        batches = [worker.collect(request_with(weights))[1] for worker in workers]   # pulled by version
+        batch = TrajectoryBatch.concatenate(batches)         # learners.storage
         metrics = learner.update(batch)                      # dict[str, float]; version += 1
         save_learner_state(ckpt_path, learner.state_dict())  # learners.io; bitwise-identical resume
     learner.load_state_dict(load_learner_state(ckpt_path))   # on restart

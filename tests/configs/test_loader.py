@@ -22,7 +22,11 @@ def test_defaults_are_the_paper_numbers():
     ("env.timing.physics_dt=0.003", "env.timing.physics_dt"),
     ("env.nonsense=1", "env.nonsense"),
     ("learner.lr=fast", "learner.lr"),
-    ("learner.responder_defer_bias=50", "learner.responder_defer_bias"),
+    ("learner.responder_defer_bias=3", "learner.responder_defer_bias"),     # gone: no hand-set prior
+    ("learner.device=gpu", "learner.device"),
+    ("learner.placement=cluster", "learner.placement"),
+    ("league.max_cell_halfwidth=0", "league.max_cell_halfwidth"),
+    ("league.max_cell_episodes=2", "league.max_cell_episodes"),
     ("league.meta_solver=best", "league.meta_solver"),
 ])
 def test_bad_values_name_the_key(override, key):

@@ -17,3 +17,9 @@ def test_shipped_configs_load(path):
 def test_paper_betas():
     assert load(RunConfig, "configs/paper_v1.yaml").env.launch.beta == 0.8
     assert load(RunConfig, "configs/paper_v2.yaml").env.launch.beta == 0.9
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_shipped_configs_carry_no_hand_set_responder_prior(path):
+    """The responder starts neutral everywhere: no key of a shipped config biases its first policy."""
+    assert "defer_bias" not in path.read_text()

@@ -74,3 +74,49 @@ def test_connects_to_a_running_cluster(tmp_path):
         assert "connected to the running cluster" in auto.stdout
     finally:
         subprocess.run([RAY, "stop", "--force"], capture_output=True, timeout=120)
+
+
+def _final_state(d: Path) -> dict:
+    import numpy as np  # noqa: F401 - arrays compared below
+    import safetensors.numpy
+
+    from league.checkpoint import latest_checkpoint, load_checkpoint
+
+    files = load_checkpoint(latest_checkpoint(d))
+    out = {}
+    for role in ("initiator", "responder"):
+        for k, v in safetensors.numpy.load(files[f"learner-{role}.safetensors"]).items():
+            out[f"{role}/{k}"] = v
+    for p in sorted((d / "pool").glob("*.safetensors")):
+        for k, v in safetensors.numpy.load(p.read_bytes()).items():
+            out[f"pool/{p.stem}/{k}"] = v
+    return out
+
+
+def test_learners_as_actors_resume_bitwise_and_match_the_driver_placement(tmp_path):
+    """learner.placement=actor: a run stopped after iteration 1 and resumed ends bitwise where an uninterrupted
+    one does, and both end where the same run with the learners in the driver (and --local) does."""
+    import numpy as np
+
+    common = ["--config", "configs/smoke.yaml", *FAST, "league.exploit_iterations=0", "league.trace_episodes=0"]
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+
+    def league(*args):
+        proc = subprocess.run([sys.executable, "-m", "league.run", *args], capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        return proc
+
+    league(*common, "--run-dir", str(a), "learner.placement=actor")
+    league(*common, "--run-dir", str(b), "learner.placement=actor", "--stop-after", "1")
+    league("--resume", str(b))
+    league(*common, "--run-dir", str(c), "--local")
+    sa, sb, sc = _final_state(a), _final_state(b), _final_state(c)
+    assert sa.keys() == sb.keys() == sc.keys()
+    for k in sa:
+        assert np.array_equal(sa[k], sb[k]), k
+        assert np.array_equal(sa[k], sc[k]), k
+    assert json.loads((a / "summary.json").read_text())["learner_placement"] == "actor"
+    assert json.loads((c / "summary.json").read_text())["learner_placement"] == "driver"
+    pa = json.loads((a / "pool" / "payoffs.json").read_text())
+    assert pa == json.loads((b / "pool" / "payoffs.json").read_text())
