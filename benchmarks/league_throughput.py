@@ -18,9 +18,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")     # keep Ray on loopback
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))       # this checkout, not another install
 
 from actors.rollout import CollectRequest, Mixture, PolicyRef  # noqa: E402
 from actors.workers import Stored  # noqa: E402

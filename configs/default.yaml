@@ -1,5 +1,6 @@
-# The embedded default: a real, short league on one machine (minutes on 2 cores).
+# The embedded default: a real, short league on one machine (≤ 15 min on 2 cores).
 # `make run` trains the frozen intent estimator into runs/estimator first if it is missing.
+# The responder starts neutral (a uniform first policy): no hand-set prior.
 seed: 0
 env:
   launch:
@@ -12,17 +13,25 @@ env:
 learner:
   lr: 0.003
   lr_schedule: linear
-  entropy_coef: 0.003
+  gae_lambda: 0.98          # terminal-only ±5 rewards: credit reaches back to the decisions before contact
+  entropy_coef: 0.005
+  entropy_coef_end: 0.0
   hidden: [64, 64]
   epochs: 8
   minibatches: 4
+  placement: actor          # one learner actor per role (in-process with --local)
 league:
-  iterations: 20
-  snapshot_every: 4
-  archive_every: 8
+  iterations: 30
+  episodes_per_iter: 32     # per role and iteration
+  snapshot_every: 5
+  archive_every: 10
   meta_solver: nash
-  episodes_per_iter: 16
   eval_episodes: 8
+  max_cell_halfwidth: 0.25
+  max_cell_episodes: 24
+  trace_episodes: 12
+  exploit_iterations: 8
+  exploit_episodes: 40
   record_eval: 1
 workers:
   num_workers: 2
@@ -30,4 +39,4 @@ workers:
   cpus_per_worker: 1.0
 logging:
   wandb: offline
-  progress_every_s: 5.0
+  progress_every_s: 10.0
