@@ -15,7 +15,7 @@ league:
   eval_episodes: 2
   episodes_per_iter: 4
   record_eval: 1
-  max_cell_halfwidth: 0.45
+  max_cell_halfwidth: 0.3
   max_cell_episodes: 4
   trace_episodes: 2
   exploit_iterations: 1

@@ -47,15 +47,19 @@ def test_round_trip_directory_and_tar(make_bundle, keys, name, tools):
 
 
 def test_initiator_defaults_and_env_field_names(tmp_path, keys, tools):
+    env = pytest.importorskip("actors.env")
     tensors = tools.tensors(2, norm=False)
     # a frame of the env's initiator size gets the env's column names
     rng = np.random.default_rng(1)
-    tensors["model.actor.0.weight"] = rng.normal(0, 0.3, (16, 2 * 20)).astype(np.float32)
-    stem = tools.write(tmp_path / "pool", "initiator", 0, tensors, obs_shape=[2, 20])
+    dim = env.INIT_FRAME_DIM
+    tensors["model.actor.0.weight"] = rng.normal(0, 0.3, (16, 2 * dim)).astype(np.float32)
+    stem = tools.write(tmp_path / "pool", "initiator", 0, tensors, obs_shape=[2, dim])
     manifest = B.export_bundle(B.read_pool_member(stem), B.load_private_key(keys.private), tmp_path / "b")
     assert manifest.robot == "g1" and manifest.actions == ("region_0", "region_1")
     assert manifest.safe_action is None
-    assert manifest.obs.fields[0] == "t_norm" and manifest.obs.fields[-1] == "aim_target_y"
+    assert manifest.obs.fields[0] == "t_norm" and manifest.obs.fields[-1] == "can_act"
+    assert len(B.default_fields("responder", env.RESP_FRAME_BASE_DIM, 2)) == env.RESP_FRAME_BASE_DIM
+    assert B.default_fields("responder", env.RESP_FRAME_BASE_DIM, 2)[env.RESP_CAN_ACT] == "can_act"
     assert B.NORM_MEAN not in _verify(tmp_path / "b", keys).tensors
 
 

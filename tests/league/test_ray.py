@@ -98,7 +98,7 @@ def test_learners_as_actors_resume_bitwise_and_match_the_driver_placement(tmp_pa
     one does, and both end where the same run with the learners in the driver (and --local) does."""
     import numpy as np
 
-    common = ["--config", "configs/smoke.yaml", *FAST, "league.exploit_iterations=0", "league.trace_episodes=0"]
+    common = [*FAST, "league.exploit_iterations=0", "league.trace_episodes=0"]
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
 
     def league(*args):
@@ -107,10 +107,11 @@ def test_learners_as_actors_resume_bitwise_and_match_the_driver_placement(tmp_pa
         assert proc.returncode == 0, proc.stderr
         return proc
 
-    league(*common, "--run-dir", str(a), "learner.placement=actor")
-    league(*common, "--run-dir", str(b), "learner.placement=actor", "--stop-after", "1")
+    smoke = ("--config", "configs/smoke.yaml")
+    league(*smoke, "--run-dir", str(a), *common, "learner.placement=actor")
+    league(*smoke, "--run-dir", str(b), "--stop-after", "1", *common, "learner.placement=actor")
     league("--resume", str(b))
-    league(*common, "--run-dir", str(c), "--local")
+    league(*smoke, "--run-dir", str(c), "--local", *common)
     sa, sb, sc = _final_state(a), _final_state(b), _final_state(c)
     assert sa.keys() == sb.keys() == sc.keys()
     for k in sa:
