@@ -99,6 +99,16 @@ def check_estimator(cfg: RunConfig) -> None:
                           f"{want}; retrain it with {train}", "<run>")
 
 
+def check_device(cfg: RunConfig) -> None:
+    """A CUDA learner device needs a PyTorch that sees a GPU (the project pins the CPU build)."""
+    if cfg.learner.device != "cpu":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigError("learner.device", f"{cfg.learner.device!r} requested but this PyTorch sees no CUDA "
+                              "device (CPU build or no GPU); use cpu", "<run>")
+
+
 def open_run(run_dir: Path) -> tuple[RunConfig, LocalPolicyPool]:
     """The config and pool of an existing run directory (for ``league.evaluate`` and ``league.exploit``)."""
     if not (run_dir / "config.yaml").is_file():
@@ -380,6 +390,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         cfg = load(RunConfig, args.config, args.overrides)
     check_estimator(cfg)
+    check_device(cfg)
     mode = "local" if args.local else connect_ray(cfg)
     if not args.resume:
         run_dir = new_run_dir(args.run_dir)

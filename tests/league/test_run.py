@@ -103,6 +103,16 @@ def test_unknown_key_exits_2(tmp_path):
     assert not (tmp_path / "r").exists()
 
 
+def test_unusable_learner_device_exits_2(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present")
+    proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(tmp_path / "r"), "learner.device=cuda")
+    assert proc.returncode == 2 and "learner.device" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
 def test_unanswering_ray_address_exits_2(tmp_path):
     proc = run("--config", "configs/smoke.yaml", "--run-dir", str(tmp_path / "r"),
                "workers.ray_address=127.0.0.1:1", *FAST, timeout=60)
