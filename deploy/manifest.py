@@ -57,6 +57,8 @@ _RANGES: tuple[tuple[str, float, float], ...] = (
     (r"t_norm", -0.01, 2.0),
     (r"(shooter_)?yaw_(cos|sin)", -1.001, 1.001),
     (r"keeper_mode", 0.0, 1.0),
+    (r"can_act", 0.0, 1.0),
+    (r"keeper_up_z", -1.001, 1.001),
     (r"y_hat_\d+", 0.0, 1.0),
     (r".*target_y", -10.0, 10.0),
     (r".*_v[xyz]", -50.0, 50.0),

@@ -9,8 +9,8 @@ Calling loop of one role (what ``league.run`` does; Acme style)::
     policy = TorchPolicy(spec, learner.weights())            # a rollout worker holds one of these
     for it in range(iterations):
         weights = learner.weights()                          # Weights(version, tensors), read-only numpy
-        chunks = [worker.collect(weights) for worker in workers]  # each pulls weights by version
-        batch = TrajectoryBatch.concatenate(chunks)          # learners.storage
+        batches = [worker.collect(request_with(weights))[1] for worker in workers]   # pulled by version
+        batch = TrajectoryBatch.concatenate(batches)         # learners.storage
         metrics = learner.update(batch)                      # dict[str, float]; version += 1
         save_learner_state(ckpt_path, learner.state_dict())  # learners.io; bitwise-identical resume
     learner.load_state_dict(load_learner_state(ckpt_path))   # on restart
@@ -91,8 +91,12 @@ class GamePolicy(ABC):
     """A game-level policy π^game(c | h): maps batched observation histories to discrete strategic actions.
 
     Learned policies (:class:`learners.ppo.TorchPolicy`) and scripted ones implement the same call; a
-    scripted policy returns zeros for ``logp`` and ``value`` where it has none.
+    scripted policy returns zeros for ``logp`` and ``value`` where it has none. A policy with per-episode
+    state (a scripted shooter's aim) resets it in :meth:`begin_episode`, called at every episode start.
     """
+
+    def begin_episode(self, rng: np.random.Generator) -> None:  # noqa: B027 - optional hook, stateless default
+        """Start an episode (draws from ``rng`` only if the policy has per-episode state)."""
 
     @abstractmethod
     def act(self, obs_history: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

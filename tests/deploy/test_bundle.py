@@ -65,15 +65,21 @@ def test_round_trip_directory_and_tar(make_bundle, keys, name, tools):
 
 
 def test_env_layout_names_and_ranges(tmp_path, keys, tools):
-    tensors = tools.tensors(2, norm=False, in_dim=HISTORY * 20, frame=20)
-    stem = tools.write(tmp_path / "pool", "initiator", tensors, obs_shape=(HISTORY, 20))
+    from actors.env import INIT_CAN_ACT, INIT_FRAME_DIM, RESP_CAN_ACT, RESP_FRAME_BASE_DIM
+
+    frame = INIT_FRAME_DIM
+    tensors = tools.tensors(2, norm=False, in_dim=HISTORY * frame, frame=frame)
+    stem = tools.write(tmp_path / "pool", "initiator", tensors, obs_shape=(HISTORY, frame))
     m = E.export_bundle(E.read_pool_member(stem), K.load_private_key(keys.private), tmp_path / "b.tar",
                         env=tools.env(), version=1)
     assert m.robot == "g1" and m.num_joints == 29 and m.safe_action is None
-    assert m.obs.fields[0] == "t_norm" and m.obs.fields[-1] == "aim_target_y"
+    assert m.obs.fields[0] == "t_norm" and m.obs.fields[INIT_CAN_ACT] == "can_act"
     ranges = dict(zip(m.obs.fields, zip(m.obs.low, m.obs.high, strict=True), strict=True))
     assert ranges["yaw_cos"] == (-1.001, 1.001) and ranges["ball_vx"] == (-50.0, 50.0)
     assert ranges["t_norm"] == (-0.01, 2.0) and ranges["aim_target_y"] == (-10.0, 10.0)
+    assert ranges["can_act"] == (0.0, 1.0)
+    resp = E.default_fields("responder", RESP_FRAME_BASE_DIM, 2)
+    assert len(resp) == RESP_FRAME_BASE_DIM and resp[RESP_CAN_ACT] == "can_act"
 
 
 def test_deploy_reads_members_with_the_pools_own_reader(tmp_path, keys, tools):
