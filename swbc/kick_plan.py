@@ -59,7 +59,7 @@ class KickGeometry:
     setup: tuple[float, float] = (-0.32, 0.0)       # right (kicking) foot's last stance site
     plant: tuple[float, float] = (-0.15, 0.21)      # left (plant) foot site beside the ball
     half_width: float = 0.11                        # lateral offset of run-up footholds from the path
-    max_stride: float = 0.56                        # longest displacement of one foot in one step
+    max_stride: float = 0.50                        # longest displacement of one foot in one step
     max_step_adjust: float = 0.12                   # how far capture stepping may move a foothold (m, per axis)
     recovery_advance: float = 0.2                   # the step after the kick lands this far past the kick foot
     step_height: float = 0.06                       # swing-foot clearance of a run-up step
@@ -175,7 +175,7 @@ class RunupPlan:
         """(x, y, yaw) of step ``k``: where it landed once it has, else its target for the aim ``theta``.
         Before the plant step the footholds advance evenly along the walk line, alternately
         ``half_width`` left and right of it, the right foot ending on ``setup``; the last step is the
-        plant foot. The yaw turns from the start heading to the aim over the steps."""
+        plant foot. Each run-up foothold faces along the walk line; the last two face the aim."""
         if self.latched[k, 0]:
             return self.latched[k, 1:].copy()
         if k == len(self.steps):                 # recovery: beside the kick foot's set-down point
@@ -195,7 +195,10 @@ class RunupPlan:
         normal = np.array([-e[1], e[0]])
         sign = 1.0 if step.side == LEFT else -1.0
         xy = mid + a * length * e + sign * self.geom.half_width * normal
-        return np.array([xy[0], xy[1], yaw0 + a * _wrap(theta - yaw0)])
+        # walk facing along the line (a step stays a step forward, not sideways, on an oblique approach);
+        # the last two footholds face the aim
+        heading = math.atan2(e[1], e[0])
+        return np.array([xy[0], xy[1], yaw0 + _wrap(heading - yaw0)])
 
     def latch(self, k: int, xy: np.ndarray, yaw: float) -> None:
         """Step ``k`` has landed at ``xy`` with ``yaw``: from now on it is a foothold, not a target."""

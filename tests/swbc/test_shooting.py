@@ -78,7 +78,7 @@ def test_the_run_up_and_its_timing_follow_the_start_pose(fixed_results) -> None:
     """The start distance is jittered, so the number of steps and the contact time differ across seeds."""
     env = PenaltyEnv(_cfg())
     steps, contacts = set(), set()
-    for seed in range(6):
+    for seed in range(12):
         env.reset(seed=seed)
         steps.add(len(env.shooter.plan.steps))
         contacts.add(round(env.shooter.contact_time(), 3))
