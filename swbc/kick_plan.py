@@ -61,7 +61,6 @@ class KickGeometry:
     half_width: float = 0.11                        # lateral offset of run-up footholds from the path
     max_stride: float = 0.50                        # longest displacement of one foot in one step
     max_step_adjust: float = 0.12                   # how far capture stepping may move a foothold (m, per axis)
-    recovery_advance: float = 0.2                   # the step after the kick lands this far past the kick foot
     step_height: float = 0.06                       # swing-foot clearance of a run-up step
     touch_depth: float = 0.005                      # a run-up step aims this far into the ground (firm touchdown)
     com_height: float = 0.64                        # LIPM height of the CoM
@@ -120,8 +119,7 @@ class RunupPlan:
         self.start_yaw = np.zeros(2)
         self.ball = np.zeros(3)
         self.steps: list[Step] = []
-        self.recovery = Step(LEFT, 0.0, 0.0, 1, 1)   # the plant foot's step after the kick foot is down
-        self.latched = np.zeros((0, 4))    # per step (and the recovery step last): (landed flag, x, y, yaw)
+        self.latched = np.zeros((0, 4))    # per step: (landed flag, x, y, yaw) where it actually landed
         self.t_kick = 0.0                  # kick leg lift-off
 
     # ------------------------------------------------------------------ building
@@ -144,10 +142,7 @@ class RunupPlan:
             t += tm.single + tm.double
             side = 1 - side
         self.t_kick = self.steps[-1].land + tm.transfer
-        ph = self.phase_times()
-        lift = ph["down"] + tm.double
-        self.recovery = Step(LEFT, lift, lift + tm.single, 1, 1)
-        self.latched = np.zeros((len(self.steps) + 1, 4))
+        self.latched = np.zeros((len(self.steps), 4))
 
     def _walk_line(self, theta: float) -> tuple[np.ndarray, np.ndarray, float]:
         """(start midpoint, unit direction, length) of the line the run-up footholds are spaced along: from
@@ -178,10 +173,6 @@ class RunupPlan:
         plant foot. Each run-up foothold faces along the walk line; the last two face the aim."""
         if self.latched[k, 0]:
             return self.latched[k, 1:].copy()
-        if k == len(self.steps):                 # recovery: beside the kick foot's set-down point
-            r = rot2(theta)
-            xy = self.kick_setdown(theta) + r @ np.array([self.geom.recovery_advance, 2.0 * self.geom.half_width])
-            return np.array([xy[0], xy[1], theta])
         step = self.steps[k]
         fin = self.finals(theta)
         n_before = len(self.steps) - 1
@@ -222,24 +213,20 @@ class RunupPlan:
         follow = impact + tm.follow
         down = follow + tm.setdown
         return {"kick": lift, "apex": apex, "impact": impact, "follow": follow, "down": down,
-                "end": down + tm.double + tm.single + tm.double + tm.settle}
+                "end": down + tm.settle}
 
     def step_at(self, t: float, side: int) -> int | None:
-        """Index of the step of foot ``side`` that is swinging (or landing) at ``t``, if any (the recovery
-        step after the kick has index ``len(steps)``)."""
-        for k, s in enumerate(self.all_steps()):
-            if s.side == side and s.lift <= t < s.land + self.timing.double:
+        """Index of the run-up step of foot ``side`` that has lifted by ``t`` and not landed yet, if any."""
+        for k, s in enumerate(self.steps):
+            if s.side == side and s.lift <= t and not self.latched[k, 0]:
                 return k
         return None
-
-    def all_steps(self) -> list[Step]:
-        """The run-up steps, then the recovery step."""
-        return [*self.steps, self.recovery]
 
     def zmp_path(self, theta: float) -> ZmpPath:
         """The ZMP path for the aim ``theta`` (landed footholds where steps have landed, targets otherwise):
         from the feet's midpoint onto each stance foot in turn, then onto the plant foot for the kick,
-        then between the plant foot and the kick foot's set-down point."""
+        then between the plant foot and the kick foot's set-down point (once the kick foot is down the
+        skill settles its CoM over both feet instead, see ShootingSWBC)."""
         tm = self.timing
         pos = {LEFT: self.start[LEFT].copy(), RIGHT: self.start[RIGHT].copy()}
         kt = [0.0]
@@ -254,12 +241,9 @@ class RunupPlan:
             kp.append(pos[s.side].copy())
         ph = self.phase_times()
         plant = pos[LEFT]
-        setdown = self.kick_setdown(theta)
-        rec = self.recovery
-        recovered = self.foothold(len(self.steps), theta)[:2]
-        settle = 0.5 * (recovered + setdown)
-        kt += [ph["down"], rec.lift, rec.land, rec.land + tm.double, ph["end"]]
-        kp += [plant.copy(), setdown.copy(), setdown.copy(), settle, settle.copy()]
+        settle = 0.5 * (plant + self.kick_setdown(theta))
+        kt += [ph["down"], ph["down"] + tm.double, ph["end"]]
+        kp += [plant.copy(), settle, settle.copy()]
         return ZmpPath(np.array(kt), np.array(kp))
 
     def kick_setdown(self, theta: float) -> np.ndarray:
@@ -271,7 +255,7 @@ class RunupPlan:
     def to_state(self) -> dict:
         return {"start": self.start.copy(), "start_yaw": self.start_yaw.copy(), "ball": self.ball.copy(),
                 "latched": self.latched.copy(), "t_kick": float(self.t_kick),
-                "steps": np.array([[s.side, s.lift, s.land, s.index, s.count] for s in self.all_steps()])}
+                "steps": np.array([[s.side, s.lift, s.land, s.index, s.count] for s in self.steps])}
 
     def from_state(self, state: dict) -> None:
         self.start = np.array(state["start"], dtype=float)
@@ -279,8 +263,7 @@ class RunupPlan:
         self.ball = np.array(state["ball"], dtype=float)
         self.latched = np.array(state["latched"], dtype=float)
         self.t_kick = float(state["t_kick"])
-        steps = [Step(int(r[0]), float(r[1]), float(r[2]), int(r[3]), int(r[4])) for r in state["steps"]]
-        self.steps, self.recovery = steps[:-1], steps[-1]
+        self.steps = [Step(int(r[0]), float(r[1]), float(r[2]), int(r[3]), int(r[4])) for r in state["steps"]]
 
 
 def _wrap(a: float) -> float:

@@ -47,9 +47,9 @@ from swbc.wbc.gait import dcm_at, dcm_knots, lipm_omega, poly_eval, quintic
 from swbc.wbc.qp import GRAVITY, WholeBodyQP
 from swbc.wbc.robot import RobotState, orientation_error
 
-#: A swing foot joins the stance set at its planned touchdown once its sole touches the ground, or this
-#: long after it (s) in any case.
-LANDING_GRACE = 0.06
+#: A swing foot joins the stance set once its sole touches the ground, from this long (s) before its planned
+#: touchdown on (an earlier touch is a scuff: the swing goes on); a late foot keeps coming down until it does.
+TOUCHDOWN_EARLY = 0.02
 FRAMES = ("pelvis", g1.TORSO_BODY)
 
 
@@ -76,6 +76,8 @@ class WbcGains:
     kp_yaw: float = 400.0
     kd_yaw: float = 40.0
     w_com: float = 1.0
+    kp_settle: float = 20.0          # CoM over the feet after the kick (critically damped at 9 s⁻¹)
+    kd_settle: float = 9.0
     k_dcm: float = 2.0               # DCM error feedback, in units of ω
     kp_height: float = 50.0
     kd_height: float = 14.0
@@ -247,8 +249,7 @@ class ShootingSWBC(ShooterSkill):
             k = plan.step_at(t, side)
             if side == RIGHT and t >= ph["kick"]:
                 if not self.kick_landed:
-                    landed = self.kicking and ((t >= ph["down"] and touching[side] >= 1)
-                                               or t >= ph["down"] + LANDING_GRACE)
+                    landed = self.kicking and t >= ph["down"] - TOUCHDOWN_EARLY and touching[side] >= 1
                     if not landed:
                         self.contact[side] = False
                         capture = (xi - xi_ref) * math.exp(w * max(ph["down"] - t, 0.0))
@@ -256,8 +257,8 @@ class ShootingSWBC(ShooterSkill):
                         continue
                     self.kick_landed = True
             elif k is not None:
-                step = plan.all_steps()[k]
-                landed = (t >= step.land and touching[side] >= 1) or t >= step.land + LANDING_GRACE
+                step = plan.steps[k]
+                landed = t >= step.land - TOUCHDOWN_EARLY and touching[side] >= 1
                 if not landed:
                     if self.contact[side] and t >= step.lift:
                         self._start_swing(side, f)
@@ -277,7 +278,13 @@ class ShootingSWBC(ShooterSkill):
         motion += self._trunk_tasks(rs, t, theta)
         motion.append((self._posture_jac, g.kp_posture * (self.stand - rs.q) - g.kd_posture * rs.v[6:],
                        self._posture_w))
-        forces = [("force", rs.mass * (self._com_acc(rs, xi, xi_ref, xid_ref) - GRAVITY), g.w_com),
+        com_acc = self._com_acc(rs, xi, xi_ref, xid_ref)
+        if self.kick_landed:
+            # settle: once the kick foot is down, bring the CoM over the middle of both feet, whatever the
+            # kick left it with (the plan's DCM no longer matches a body the kick has shoved)
+            mid = 0.5 * (rs.frames[g1.FOOT_SITES[0]].pos[:2] + rs.frames[g1.FOOT_SITES[1]].pos[:2])
+            com_acc[:2] = g.kp_settle * (mid - rs.com[:2]) - g.kd_settle * rs.com_vel[:2]
+        forces = [("force", rs.mass * (com_acc - GRAVITY), g.w_com),
                   ("moment", -g.kd_momentum * rs.ang_mom, g.w_momentum)]
         h = self.handle
         lo, hi = envelope_limits(g.torque_margin * h.torque_limits, h.velocity_limits, rs.v[6:])
