@@ -61,6 +61,7 @@ class KickGeometry:
     half_width: float = 0.11                        # lateral offset of run-up footholds from the path
     max_stride: float = 0.50                        # longest displacement of one foot in one step
     max_step_adjust: float = 0.12                   # how far capture stepping may move a foothold (m, per axis)
+    plant_zmp_inset: float = 0.02                   # the ZMP on the plant foot, toward the kicking side (m)
     step_height: float = 0.06                       # swing-foot clearance of a run-up step
     touch_depth: float = 0.005                      # a run-up step aims this far into the ground (firm touchdown)
     com_height: float = 0.64                        # LIPM height of the CoM
@@ -241,9 +242,13 @@ class RunupPlan:
             kp.append(pos[s.side].copy())
         ph = self.phase_times()
         plant = pos[LEFT]
+        # on the plant foot the ZMP sits toward the kicking side, so the body is not left over the foot's
+        # outer edge when the kick foot comes down
+        inward = -self.geom.plant_zmp_inset * np.array([-math.sin(theta), math.cos(theta)])
+        kp[-1] = plant + inward
         settle = 0.5 * (plant + self.kick_setdown(theta))
         kt += [ph["down"], ph["down"] + tm.double, ph["end"]]
-        kp += [plant.copy(), settle, settle.copy()]
+        kp += [plant + inward, settle, settle.copy()]
         return ZmpPath(np.array(kt), np.array(kp))
 
     def kick_setdown(self, theta: float) -> np.ndarray:

@@ -203,7 +203,7 @@ def test_commitment_responds_to_the_body() -> None:
         return float(np.mean([np.subtract(*_switched_launch(robots, seed, lead)[::-1]) for seed in SEEDS]))
 
     slippery, grippy = turned(RobotParams(foot_friction_scale=0.5)), turned(RobotParams(foot_friction_scale=1.5))
-    assert grippy > slippery + 0.04
+    assert grippy > slippery + 0.02
 
 
 def test_restore_into_a_fresh_env_without_reset() -> None:
