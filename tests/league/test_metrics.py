@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import fields
 
 import pytest
 
@@ -47,12 +47,13 @@ def test_wait_and_read_shares():
 
 
 def _result(y: float, vy: float, side: int) -> EpisodeResult:
-    base = EpisodeResult(seed=0, beta=0.8, outcome="goal", side=side, crossing_y=0.0, crossing_z=0.1,
-                         ball_speed=8.0, contact_speed=3.0, t_contact=2.2, t_cross=3.2, t_block=math.nan,
-                         sim_steps=1, decisions=1, switches=0, keeper_fell=False, keeper_contact_y=0.0,
-                         keeper_contact_vy=0.0, assist_impulse_g1=0.0, assist_impulse_go2=0.0,
-                         assist_angular_impulse_g1=0.0, assist_angular_impulse_go2=0.0, max_torque_ratio=0.0)
-    return replace(base, keeper_contact_y=y, keeper_contact_vy=vy)
+    # Every field not named here gets a neutral value of its type, so new result fields need no edit here.
+    given = dict(seed=0, beta=0.8, outcome="goal", side=side, crossing_y=0.0, crossing_z=0.1, ball_speed=8.0,
+                 contact_speed=3.0, t_contact=2.2, t_cross=3.2, t_block=math.nan, keeper_fell=False,
+                 keeper_contact_y=y, keeper_contact_vy=vy)
+    neutral = {"int": 0, "float": 0.0, "bool": False, "str": "", "int | None": None}
+    rest = {f.name: neutral[str(f.type)] for f in fields(EpisodeResult) if f.name not in given}
+    return EpisodeResult(**given, **rest)
 
 
 @pytest.mark.parametrize("y,vy,side,want", [
