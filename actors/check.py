@@ -99,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure", default=None, help="PNG path for the revision-success curve")
     ap.add_argument("--body-sweep", type=int, default=0, metavar="N",
                     help="also measure the commitment lead for the torque/mass variants, N episodes each")
+    ap.add_argument("--body-seed", type=int, default=None,
+                    help="first seed of the body sweep (default: --seed)")
     ap.add_argument("--body-figure", default=None, help="PNG path for the commitment lead of the body variants")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
@@ -127,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.body_sweep:
         print(f"[check] body sweep, {args.body_sweep} episodes per variant ... ({time.perf_counter() - t0:.0f} s)",
               file=sys.stderr)
-        out["body_sweep"] = body_sweep(args.body_sweep, args.seed, cfg)
+        out["body_sweep"] = body_sweep(args.body_sweep, args.seed if args.body_seed is None else args.body_seed, cfg)
     out["wall_s"] = round(time.perf_counter() - t0, 1)
     out = _clean(out)
     if args.figure:
