@@ -23,7 +23,11 @@ learners can mask those decisions out of the policy loss.
 A timeout (``timing.max_episode_s``, with the normalised time in every frame) is terminal with its reward,
 never a truncation.
 
-Scoring comes only from realized physics (see :mod:`actors.scoring`). ``snapshot()`` / ``restore()`` capture
+Scoring comes only from realized physics (see :mod:`actors.scoring`). A keeper touch does not end the
+episode: it is recorded (``keeper_touched``, ``t_block``) and the simulation goes on until the ball crosses
+the goal plane, stops, moves away from the goal or leaves the pitch. A touched ball that still crosses inside
+the mouth is a ``goal``; one kept out is a ``save``, on the side its flight just before the touch would have
+crossed. ``snapshot()`` / ``restore()`` capture
 MuJoCo's integration state, both controllers' internal state, the episode bookkeeping and the RNG, so that
 a restored episode continues bit-identically.
 """
@@ -100,7 +104,9 @@ class EpisodeState:
     t_contact: float = math.nan
     t_contact_end: float = math.nan
     t_cross: float = math.nan
-    t_block: float = math.nan
+    t_block: float = math.nan                       # first keeper–ball contact after the launch
+    keeper_touched: bool = False
+    block: tuple[int, tuple[float, float] | None] | None = None   # (side, crossing) of the pre-block flight
     contact_active: bool = False
     launched: bool = False
     contact_speed: float = math.nan
@@ -149,7 +155,8 @@ class EpisodeResult:
     launch_yaw: float                    # the ball's direction when the first contact ends (rad, about z)
     t_contact: float
     t_cross: float
-    t_block: float
+    t_block: float                       # first keeper–ball contact (NaN without one)
+    keeper_touched: bool                 # the keeper touched the launched ball (the outcome says where it went)
     sim_steps: int
     decisions: int
     switches: int
@@ -383,17 +390,17 @@ class PenaltyEnv(ParallelEnv):
                 st.launched = True
                 st.t_contact_end = t0
                 self._launch()
-        if touch_go2 and st.launched:
+        if touch_go2 and st.launched and not st.keeper_touched:
+            # The first keeper touch is recorded, and the simulation goes on: the outcome is where the ball
+            # goes after it (_check_crossing). The pre-block flight gives the side of a ball kept out.
+            st.keeper_touched = True
             st.t_block = t0
             cross = scoring.extrapolate_crossing(t0, p0, v0, self.cfg.pitch.goal_distance,
                                                  self.cfg.pitch.ball_radius)
             if cross is None:
-                st.crossing = None
-                st.side = scoring.OUTSIDE
+                st.block = (scoring.OUTSIDE, None)
             else:
-                st.crossing = (cross.y, cross.z)
-                st.side = scoring.classify(cross.y, cross.z, self.cfg.pitch)
-            self._finish("save")
+                st.block = (scoring.classify(cross.y, cross.z, self.cfg.pitch), (cross.y, cross.z))
 
     def _keeper_at_contact(self) -> None:
         d, st, go = self.data, self.state, self.scene.go2
@@ -429,14 +436,40 @@ class PenaltyEnv(ParallelEnv):
         if p0[0] < gx <= p1[0]:
             c = scoring.interpolate_crossing(t0, p0, d.time, p1.copy(), gx)
             st.t_cross = c.t
-            st.crossing = (c.y, c.z)
-            st.side = scoring.classify(c.y, c.z, pitch)
-            self._finish("goal" if st.side != scoring.OUTSIDE else "miss")
+            side = scoring.classify(c.y, c.z, pitch)
+            if side != scoring.OUTSIDE:             # inside the mouth: a goal, touched by the keeper or not
+                st.crossing, st.side = (c.y, c.z), side
+                self._finish("goal")
+            elif st.keeper_touched:                 # touched and kept out of the mouth
+                self._finish_blocked()
+            else:
+                st.crossing, st.side = (c.y, c.z), side
+                self._finish("miss")
             return
         if st.launched:
             v = d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3]
-            if float(np.linalg.norm(v)) < 0.05 or (v[0] < 0 and p1[0] < gx):
-                self._finish("miss")
+            # The ball has stopped, or moves away from the goal (and no keeper is pushing it): it stays out.
+            away = v[0] < 0 and p1[0] < gx and not self._ball_contacts()[1]
+            if float(np.linalg.norm(v)) < 0.05 or away:
+                if st.keeper_touched:
+                    self._finish_blocked()
+                else:
+                    self._finish("miss")
+                return
+            if st.keeper_touched and not self._on_pitch(p1):
+                self._finish_blocked()
+
+    def _on_pitch(self, p: np.ndarray) -> bool:
+        """Whether a ball position is still in play: in front of the goal plane, within the pitch's width."""
+        pitch = self.cfg.pitch
+        return -1.0 < float(p[0]) < pitch.goal_distance + 1.0 and abs(float(p[1])) < pitch.goal_width + 2.0
+
+    def _finish_blocked(self) -> None:
+        """A touched ball that stayed out of the mouth: a save, on the side its pre-block flight had."""
+        st = self.state
+        assert st.block is not None
+        st.side, st.crossing = st.block
+        self._finish("save")
 
     def _check_falls(self) -> None:
         d, st = self.data, self.state
@@ -545,7 +578,8 @@ class PenaltyEnv(ParallelEnv):
             seed=st.seed, beta=self.cfg.launch.beta, outcome=st.outcome, side=st.side, crossing_y=cy,
             crossing_z=cz, ball_speed=st.launch_speed, contact_speed=st.contact_speed, launch_yaw=st.launch_yaw,
             t_contact=st.t_contact,
-            t_cross=st.t_cross, t_block=st.t_block, sim_steps=st.sim_steps, decisions=st.decision,
+            t_cross=st.t_cross, t_block=st.t_block,
+            keeper_touched=st.keeper_touched, sim_steps=st.sim_steps, decisions=st.decision,
             switches=st.switches, keeper_fell=st.keeper_fell, keeper_contact_y=st.keeper_contact_y,
             keeper_contact_vy=st.keeper_contact_vy, assist_impulse_g1=st.assist_impulse["g1"],
             assist_impulse_go2=st.assist_impulse["go2"], assist_angular_impulse_g1=st.assist_angular["g1"],

@@ -90,12 +90,40 @@ def test_wide_shot_is_a_miss(env):
     assert res.outcome == "miss" and res.side == scoring.OUTSIDE
 
 
+def _roll_at(env, y, speed=8.0, seed=0):
+    """A ground shot with rolling spin from the spot toward (goal_x, y)."""
+    from actors.check_keeper import launch_shot, shot_velocity
+
+    env.reset(seed=seed)
+    v, w = shot_velocity(env.cfg, y, 0.0, speed)
+    launch_shot(env, v, w)
+    while env.agents:
+        env.step({"initiator": 0, "responder": 0})
+    return env.result()
+
+
 def test_blocked_ball_keeps_its_side(env):
-    # Straight at the keeper's body: blocked; the pre-block flight decides the side.
-    res = _launch_to(env, 0.15, z_target=0.15)
-    assert res.outcome == "save"
+    # Rolled straight into the standing keeper: touched, kept out; the pre-block flight decides the side.
+    res = _roll_at(env, 0.15)
+    assert res.outcome == "save" and res.keeper_touched
     assert res.side == scoring.CENTRE
     assert abs(res.crossing_y - 0.15) < 0.1
+    assert res.t_block > 0 and np.isnan(res.t_cross)
+
+
+def test_touched_ball_that_crosses_inside_the_mouth_is_a_goal(env):
+    # Lifted at the standing keeper: the ball glances off its back and still goes in. The first touch used
+    # to end the episode as a save; the outcome is where the ball goes after it.
+    res = _launch_to(env, 0.15, z_target=0.15)
+    assert res.keeper_touched and res.t_block < res.t_cross
+    assert res.outcome == "goal"
+    assert scoring.in_mouth(res.crossing_y, res.crossing_z, env.cfg.pitch)
+    assert res.side == scoring.classify(res.crossing_y, res.crossing_z, env.cfg.pitch)
+
+
+def test_untouched_goal_reports_no_touch(env):
+    res = _launch_to(env, 0.85)
+    assert res.outcome == "goal" and not res.keeper_touched and np.isnan(res.t_block)
 
 
 def test_rewards_are_zero_sum(env):
