@@ -2,13 +2,15 @@
 
 Protocol (all in :class:`actors.env.PenaltyEnv`, shooter on ``hold``, keeper ``reference``):
 
-* **committed cover** (``cover_rate``, ``fall_rate``, ``assist_impulse``, ``max_torque_ratio``): per aim region
+* **committed cover** (``cover_rate``, ``fall_rate``, ``assist_impulse``, ``max_speed_ratio``): per aim region
   k, ``episodes`` episodes. The keeper defers for a random 0–0.5 s wait (the run-up), then at one decision
   the ball is launched by :meth:`PenaltyEnv.launch_ball` and ``cover(centre_k)`` is issued at that same
   decision. The shot goes toward a uniform point of region k on the goal plane at β × nominal speed
   (8 m/s at β = 0.8): half are ground shots, half are lifted with a vertical launch speed U[0, 3] m/s (they
   bounce and pass the keeper at 0.11–0.5 m); every shot starts with rolling spin. A save is the env's
-  outcome ``save``.
+  outcome ``save``: the keeper touched the ball and it stayed out of the mouth (the simulation goes on after
+  the touch). ``touch_rate`` counts the touches (a touched ball may still go in), ``airborne_rate`` the
+  dives with a flight phase (the keeper reported ``committed()`` at some decision).
 * ``defer_cover_rate``: the same shots, but the keeper keeps deferring at the launch decision and covers
   the right region ``reaction_decisions`` decisions later (0.1 s, the paper's ℓ).
 * ``cover_rate_by_beta`` / ``defer_cover_rate_by_beta``: both at β = 0.8, 0.9, 1.0.
@@ -20,10 +22,11 @@ Protocol (all in :class:`actors.env.PenaltyEnv`, shooter on ``hold``, keeper ``r
   (up-axis z < 0.7).
 * ``defer_stands``: ``episodes`` full-length (4 s) episodes of pure deferral; the keeper must end upright
   (up-axis z > 0.9) and within 0.1 m of the centre line.
-* ``max_torque_ratio``: max |actuator force| / torque limit of the keeper's servos, sampled at every
-  control tick (the servos' force range bounds it by 1).
+* ``max_speed_ratio``: max |joint speed| / speed limit of the Go2 over every episode of the check (the env's
+  ``max_speed_ratio_go2``, sampled every control tick); ``envelope_share``: mean share of control ticks
+  with some Go2 motor at its torque–speed envelope (``envelope_share_go2``), committed-cover episodes.
 
-CLI: ``python -m actors.check_keeper --episodes 100 --seed 0``.
+CLI: ``python -m actors.check_keeper --episodes 100 --seed 0 [--betas 0.8,0.9,1.0]``.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ import mujoco
 import numpy as np
 
 from configs.schema import EnvConfig, LaunchConfig
-from swbc.core import KeeperCommand, RobotHandle, SkillController, StateBlob
+from swbc.core import KeeperCommand
 
 BETAS = (0.8, 0.9, 1.0)
 BALL_BAND = (0.0, 0.4)
@@ -46,46 +49,14 @@ MAX_LIFT = 3.0
 MAX_WAIT_DECISIONS = 5
 
 
-class _TorqueProbe(SkillController):
-    """Wraps a keeper controller and records its servo torque ratio at every control tick."""
-
-    def __init__(self, inner: SkillController) -> None:
-        self.inner = inner
-        self.handle: RobotHandle = inner.handle
-        self.max_ratio = 0.0
-
-    def reset(self, model, data, rng) -> None:
-        self.inner.reset(model, data, rng)
-
-    def set_command(self, command: Any) -> None:
-        self.inner.set_command(command)
-
-    def act(self, model, data) -> None:
-        h = self.handle
-        r = float(np.max(np.abs(data.actuator_force[h.actuator_ids]) / h.torque_limits))
-        self.max_ratio = max(self.max_ratio, r)
-        self.inner.act(model, data)
-
-    def get_state(self) -> StateBlob:
-        return self.inner.get_state()
-
-    def set_state(self, state: StateBlob) -> None:
-        self.inner.set_state(state)
-
-    def assist_wrench(self) -> np.ndarray:
-        return self.inner.assist_wrench()
-
-
 def make_env(cfg: EnvConfig, beta: float):
-    """A PenaltyEnv for keeper checks: shooter on hold, reference keeper wrapped in a torque probe, at ``beta``."""
+    """A PenaltyEnv for keeper checks: shooter on hold, the reference keeper, at ``beta``."""
     from actors.env import PenaltyEnv
 
     cfg = dataclasses.replace(cfg, skills=dataclasses.replace(cfg.skills, shooter="hold", keeper="reference"),
                               launch=LaunchConfig(mode=cfg.launch.mode, beta=beta,
                                                   nominal_speed=cfg.launch.nominal_speed))
-    env = PenaltyEnv(cfg)
-    env.keeper = _TorqueProbe(env.keeper)
-    return env
+    return PenaltyEnv(cfg)
 
 
 def shot_velocity(cfg: EnvConfig, y_goal: float, lift: float, speed: float) -> tuple[np.ndarray, np.ndarray]:
@@ -116,8 +87,8 @@ def _run_shots(env, region: int, n: int, rng: np.random.Generator, reaction: int
     centre = cfg.pitch.region_centers[region]
     hw = cfg.pitch.region_half_width
     speed = cfg.launch.beta * cfg.launch.nominal_speed
-    saves = falls = down = 0
-    impulse = angular = 0.0
+    saves = falls = down = touched = airborne = 0
+    impulse = angular = speed_ratio = envelope = 0.0
     cover = KeeperCommand("cover", float(centre))
     defer = KeeperCommand("defer")
     for _ in range(n):
@@ -130,23 +101,30 @@ def _run_shots(env, region: int, n: int, rng: np.random.Generator, reaction: int
         v, w = shot_velocity(cfg, y, lift, speed)
         launch_shot(env, v, w)
         k = 0
+        flew = False
         while env.agents:
             late = reaction is not None and k < reaction
             env.step_commands(None, defer if late else cover)
+            flew = flew or env.keeper.committed()
             k += 1
         res = env.result()
         saves += res.outcome == "save"
+        touched += res.keeper_touched
+        airborne += flew
         falls += bool(res.keeper_fell)
         impulse += res.assist_impulse_go2
         angular += res.assist_angular_impulse_go2
+        speed_ratio = max(speed_ratio, res.max_speed_ratio_go2)
+        envelope += res.envelope_share_go2
         if after_s > 0:
             m, d = env.model, env.data
             for _ in range(int(round(after_s / (env._substeps * m.opt.timestep)))):
                 env.keeper.act(m, d)
                 mujoco.mj_step(m, d, nstep=env._substeps)
             down += _up_z(env) < 0.7
-    return {"rate": saves / n, "falls": falls / n, "down": down / n, "impulse": impulse / n,
-            "angular": angular / n}
+    return {"rate": saves / n, "touched": touched / n, "airborne": airborne / n, "falls": falls / n,
+            "down": down / n, "impulse": impulse / n, "angular": angular / n, "speed_ratio": speed_ratio,
+            "envelope": envelope / n}
 
 
 def _geom_spans(env, gids: np.ndarray, y: float) -> bool:
@@ -205,11 +183,12 @@ def keeper_metrics(episodes: int, seed: int, cfg: EnvConfig, betas: tuple[float,
     k = cfg.pitch.num_regions
     env = make_env(cfg, cfg.launch.beta)
     main = {str(r): _run_shots(env, r, episodes, rng, None, after_s=2.0) for r in range(k)}
-    probe = env.keeper
-    assert isinstance(probe, _TorqueProbe)
+    speed_ratio = max(v["speed_ratio"] for v in main.values())
     out: dict[str, Any] = {
         "episodes": episodes, "seed": seed, "beta": cfg.launch.beta,
         "cover_rate": {r: v["rate"] for r, v in main.items()},
+        "touch_rate": {r: v["touched"] for r, v in main.items()},
+        "airborne_rate": {r: v["airborne"] for r, v in main.items()},
         "t_cover": {str(r): _t_cover(env, r, max(10, episodes // 5), rng) for r in range(k)},
         "fall_rate": float(np.mean([v["falls"] for v in main.values()])),
         "down_after_rate": float(np.mean([v["down"] for v in main.values()])),
@@ -225,16 +204,18 @@ def keeper_metrics(episodes: int, seed: int, cfg: EnvConfig, betas: tuple[float,
         if benv is env:
             by_beta[key] = dict(out["cover_rate"])
         else:
-            by_beta[key] = {str(r): _run_shots(benv, r, episodes, rng, None)["rate"] for r in range(k)}
-        defer_by_beta[key] = {str(r): _run_shots(benv, r, episodes, rng, reaction_decisions)["rate"]
-                              for r in range(k)}
-        if benv is not env:
-            probe.max_ratio = max(probe.max_ratio, benv.keeper.max_ratio)
+            runs = {str(r): _run_shots(benv, r, episodes, rng, None) for r in range(k)}
+            by_beta[key] = {r: v["rate"] for r, v in runs.items()}
+            speed_ratio = max(speed_ratio, *(v["speed_ratio"] for v in runs.values()))
+        deferred = {str(r): _run_shots(benv, r, episodes, rng, reaction_decisions) for r in range(k)}
+        defer_by_beta[key] = {r: v["rate"] for r, v in deferred.items()}
+        speed_ratio = max(speed_ratio, *(v["speed_ratio"] for v in deferred.values()))
     out["cover_rate_by_beta"] = by_beta
     out["defer_cover_rate_by_beta"] = defer_by_beta
     key = f"{cfg.launch.beta:.1f}"
     out["defer_cover_rate"] = defer_by_beta.get(key, {})
-    out["max_torque_ratio"] = probe.max_ratio
+    out["max_speed_ratio"] = speed_ratio
+    out["envelope_share"] = float(np.mean([v["envelope"] for v in main.values()]))
     out["reaction_delay_s"] = reaction_decisions / cfg.timing.decision_hz
     return out
 
@@ -243,8 +224,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--betas", default=",".join(f"{b:.1f}" for b in BETAS),
+                    help="comma-separated launch scales for the cover-rate-by-β rows (default 0.8,0.9,1.0)")
     args = ap.parse_args(argv)
-    print(json.dumps(keeper_metrics(args.episodes, args.seed, EnvConfig()), indent=2))
+    try:
+        betas = tuple(float(b) for b in args.betas.split(","))
+    except ValueError:
+        ap.error(f"--betas must be comma-separated numbers, got {args.betas!r}")
+    if args.episodes < 1 or not all(b > 0 for b in betas):
+        ap.error("needs --episodes >= 1 and every β > 0")
+    print(json.dumps(keeper_metrics(args.episodes, args.seed, EnvConfig(), betas=betas), indent=2))
     return 0
 
 

@@ -293,7 +293,10 @@ class PenaltyEnv(ParallelEnv):
                 break
         st.decision += 1
         if not st.done and st.decision >= self.cfg.timing.max_decisions:
-            self._finish("timeout")     # terminal: the time limit is part of the game and in every frame
+            if st.keeper_touched:       # touched and still out of the mouth at the time limit (held, trapped)
+                self._finish_blocked()
+            else:
+                self._finish("timeout")  # terminal: the time limit is part of the game and in every frame
         self._append_frames()
         obs = self._observations()
         r = scoring.responder_reward(st.outcome) if st.done else 0.0

@@ -1,39 +1,41 @@
 """SavingSWBC: the reference Go2 keeper skill (model-based; no learned parts, no balance assist).
 
 Command c^G (:class:`swbc.core.KeeperCommand`): ``defer`` holds a ready stance at the centre; ``cover(y)``
-launches a lateral lunge toward the side of ``y``. The command is revisable at every decision.
+dives toward the side of ``y``. The command is revisable at every decision while the body can act on it.
 
 The motion
 ----------
-The keeper stands facing the shooter (``PitchConfig.keeper_yaw`` = π, or 0). A cover is a phase-based,
-open-loop sequence of joint-target keyframes, tracked by the Go2's torque-limited position servos
-(whatever the targets, the torques stay inside the limits):
+The keeper stands facing the shooter (``PitchConfig.keeper_yaw`` = π, or 0). A cover is a dive: the joint
+setpoints follow a time-parameterised trajectory of quintic segments (position, velocity and acceleration
+continuous; the motors get the trajectory's position and velocity as their PD setpoints) through three
+poses — **load**, **push** and **reach** — and then hold the reach pose. The targets never jump: a segment
+starts from the setpoint and setpoint velocity in force, and each segment lasts at least as long as the
+joint speed limits need (its peak planned speed is at most :data:`PLAN_SPEED_FRACTION` of every joint's
+limit; a longer design duration is kept). Whatever the setpoints, the motors' torque–speed envelope bounds
+what they deliver (:func:`swbc.robots.common.add_motor`).
 
-1. **load** (~75 ms): the legs swing toward the far side under the body and the knees fold, so the feet
-   sit on the far side of the centre of mass and the legs are loaded for a push;
-2. **push-off** (~75 ms): the far legs extend hard (knee and hip abduction at their torque limits) while
-   the near legs fold and swing out. The body leaves the ground sideways and up, and yaws about a quarter
-   turn in the air, so it lands (~0.4 s) **side-on**, its whole ~0.6 m length across the ball's path
-   instead of its 0.3 m width;
-3. **reach** (held): all legs stretch out; the body sprawls on its belly across the line at ball height
-   (0–0.35 m) and stays there, base up-axis z > 0.3, until past the ball's arrival (~0.9 s at β = 0.8).
-   About 1 s after the push it tips onto its side; by then the shot is over (the env only counts a fall
-   before the outcome);
-4. **recover**: :data:`RECOVER_AFTER_S` after the lunge started, the targets blend back to the stand pose
-   (this relaxes the legs; it does not right a keeper lying on its side).
+The poses and durations (:data:`DIVE_POSES`, :data:`DIVE_DURATIONS`) were designed by optimisation in the
+game's own simulation (:mod:`actors.keeper_design`: a cross-entropy search over the three poses and
+durations, scored on shots into the robot's right region at β 0.8), not by hand; a dive to the left is the
+mirror image.
 
-Why a twisting side-lunge rather than a side-step or a roll: the ball needs the body ~0.6–1.0 m off
-centre within ~0.85 s. A side-step gait is too slow for that from rest, and a roll alone moves the base
-only ~0.4 m (its height). One hard push from the far legs gets the body there by ~0.4–0.6 s, and arriving
-side-on doubles the lateral span that blocks, so one motion covers the whole region (0.5–1.2 m).
+After the dive the keeper lies where physics put it. It **gets up** once it is back on the ground, its base
+has come to rest, and :data:`GET_UP_AFTER_S` have passed since the dive began (the ball of a penalty has
+passed by then): the setpoints follow quintics through a tuck pose (legs folded under the body) back to the
+ready stance, whose duration again follows from the speed limits.
 
-Revision: a cover toward the other side starts that side's lunge from the current state at once (the
-physics, not a rule, decides whether a late revision still works: mid-flight the body is committed by
-its momentum and the torque limits); a cover on the same side keeps the running lunge; ``defer`` or a
-cover within :data:`CENTRE_BAND` m of the centre returns to the ready stance.
+Commitment
+----------
+:meth:`SavingSWBC.committed` is True while a dive is running and no Go2 geom touches the ground or anything
+else fixed (from MuJoCo's contacts): the body is in ballistic flight, no command can change where its
+centre of mass goes, and the env does not pass commands on (the responder's frames and ``can_act`` say so).
+Before take-off a cover toward the other side starts that side's dive from the setpoints in force (whether
+it still gets there is physics: the body's momentum and the motors' envelope); a cover on the same side
+keeps the running dive; ``defer`` or a cover within :data:`CENTRE_BAND` m of the centre returns smoothly to
+the ready stance.
 
-Internal state is a tick counter and a few scalars (:meth:`get_state` / :meth:`set_state`); ``act`` is a
-table look-up (a few µs).
+Internal state is plain data (:meth:`get_state` / :meth:`set_state`): the tick, the command, and the
+running plan (its waypoints, durations and start).
 """
 
 from __future__ import annotations
@@ -51,21 +53,36 @@ from swbc.scene import SceneInfo
 
 #: |target_y| below this (m) counts as the centre: the ready stance already covers it.
 CENTRE_BAND = 0.25
-#: Seconds after a lunge starts when the targets begin blending back to the stand pose, and the blend time.
-RECOVER_AFTER_S = 1.6
-RECOVER_BLEND_S = 0.6
+#: Every planned segment's peak joint speed is at most this fraction of the joint's speed limit (the motor's
+#: no-load speed): the rest of the envelope is left for tracking.
+PLAN_SPEED_FRACTION = 0.9
+#: Seconds after a dive starts before a get-up may begin (the shot is over), and the base speed (m/s) below
+#: which the landed body counts as at rest.
+GET_UP_AFTER_S = 1.3
+REST_SPEED = 0.3
+#: Design durations (s) of the get-up segments: to the tuck pose, then to the ready stance.
+GET_UP_DURATIONS: tuple[float, float] = (0.5, 0.6)
+#: Smallest duration of a return to the ready stance after a ``defer`` (s).
+RETURN_DURATION = 0.3
 
-#: Ready stance while deferring (and the pose a lunge starts from).
+#: Ready stance while deferring (and the pose a dive starts from).
 READY_QPOS: tuple[float, ...] = go2.STAND_QPOS
+#: Tuck pose of the get-up (every leg folded under the body, feet near the hips).
+TUCK_QPOS: tuple[float, ...] = (0.0, 1.2, -2.6) * 4
 
-#: A lunge to the robot's right (body -y): (duration s, 12 joint targets in go2.JOINTS order: FL, FR, RL,
-#: RR legs, each hip, thigh, calf, rad). The right legs (FR, RR) are the near legs. The last keyframe is
-#: held until the recovery.
-LUNGE_KEYFRAMES: tuple[tuple[float, tuple[float, ...]], ...] = (
-    (0.074, (0.380, 0.818, -2.305, -0.603, 1.225, -2.380, 0.018, 1.256, -2.723, -0.958, 0.876, -1.824)),
-    (0.076, (-0.627, 0.765, -0.838, -0.498, 0.451, -2.582, -0.789, 0.983, -1.401, -1.047, 1.535, -2.612)),
-    (0.663, (-0.747, 1.046, -0.995, -0.874, 0.352, -0.838, -1.047, 0.603, -0.838, -0.492, 1.296, -0.838)),
+#: A dive to the robot's right (body -y): the load, push and reach poses, 12 joint targets each in
+#: go2.JOINTS order (FL, FR, RL, RR legs, each hip, thigh, calf; rad), and each segment's design duration (s)
+#: (the speed limits may stretch a segment; see :func:`feasible_duration`). Obtained by the cross-entropy
+#: search of ``python -m actors.keeper_design`` in the game's simulation, in two bounded stages from the
+#: earlier hand-set keyframes: ``--seed 1 --minutes 7`` (28 generations of 16), then ``--seed 2 --minutes 7
+#: --init <stage 1>`` (30 generations): design score 1.75 of 1.75 (6/6 design shots saved, no fall), the
+#: same on re-scored jitter seeds. Re-derive rather than edit by hand.
+DIVE_POSES: tuple[tuple[float, ...], ...] = (
+    (0.704, 0.749, -2.691, -0.92, 0.953, -2.594, 0.522, 0.583, -2.669, -0.98, 0.879, -1.739),
+    (-0.596, 0.817, -0.87, -0.203, 0.453, -2.516, -0.176, 1.42, -1.485, -0.884, 1.54, -2.599),
+    (-0.856, 1.049, -1.356, -1.044, 0.138, -1.213, -0.236, 0.046, -1.006, -0.243, 1.343, -0.983),
 )
+DIVE_DURATIONS: tuple[float, ...] = (0.062, 0.052, 0.288)
 
 _LO = np.array([r[0] for r in go2.JOINT_RANGES])
 _HI = np.array([r[1] for r in go2.JOINT_RANGES])
@@ -78,17 +95,54 @@ def mirror_targets(q: np.ndarray) -> np.ndarray:
     return out.reshape(go2.NUM_JOINTS)
 
 
-_RIGHT_FRAMES = tuple(np.clip(np.array(kf[1], dtype=float), _LO, _HI) for kf in LUNGE_KEYFRAMES)
-_LEFT_FRAMES = tuple(mirror_targets(q) for q in _RIGHT_FRAMES)
-_FRAME_ENDS = tuple(np.cumsum([kf[0] for kf in LUNGE_KEYFRAMES]).tolist())
+def quintic(q0: np.ndarray, v0: np.ndarray, q1: np.ndarray, duration: float, t: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity at time ``t`` of the quintic from (q0, v0, zero acceleration) to (q1, at rest)
+    over ``duration``; held at q1 after it."""
+    if t >= duration:
+        return np.array(q1, dtype=float), np.zeros_like(q1, dtype=float)
+    t = max(t, 0.0)
+    T = duration
+    h = q1 - q0
+    c3 = (10.0 * h - 6.0 * v0 * T) / T**3
+    c4 = (-15.0 * h + 8.0 * v0 * T) / T**4
+    c5 = (6.0 * h - 3.0 * v0 * T) / T**5
+    q = q0 + v0 * t + c3 * t**3 + c4 * t**4 + c5 * t**5
+    v = v0 + 3.0 * c3 * t**2 + 4.0 * c4 * t**3 + 5.0 * c5 * t**4
+    return q, v
+
+
+_PEAK_SAMPLES = np.linspace(0.0, 1.0, 41)
+
+
+def feasible_duration(q0: np.ndarray, v0: np.ndarray, q1: np.ndarray, design: float,
+                      vmax: np.ndarray) -> float:
+    """The shortest duration ≥ ``design`` of the quintic q0 (v0) → q1 whose sampled speed stays within
+    ``vmax`` on every joint (``|v0|`` itself must be within ``vmax``; it is clipped if not)."""
+    v0 = np.clip(v0, -vmax, vmax)
+    h = np.abs(np.asarray(q1) - np.asarray(q0))
+    T = max(design, float(np.max(1.875 * h / vmax)), 1e-3)   # 1.875 h / T: the rest-to-rest peak speed
+    for _ in range(60):
+        speeds = np.array([np.abs(quintic(q0, v0, q1, T, s * T)[1]) for s in _PEAK_SAMPLES])
+        if np.all(speeds <= vmax * (1.0 + 1e-9)):
+            return T
+        T *= 1.05
+    return T
 
 
 class SavingSWBC(SkillController):
     """The reference keeper S-WBC (see the module docstring)."""
 
-    def __init__(self, handle: RobotHandle, cfg: EnvConfig, scene: SceneInfo) -> None:
+    def __init__(self, handle: RobotHandle, cfg: EnvConfig, scene: SceneInfo,
+                 poses: tuple[tuple[float, ...], ...] = DIVE_POSES,
+                 durations: tuple[float, ...] = DIVE_DURATIONS) -> None:
         if handle.name != go2.NAME or len(handle.actuator_ids) != go2.NUM_JOINTS:
             raise ValueError(f"SavingSWBC drives the Go2, got robot {handle.name!r}")
+        if len(poses) != len(durations) or not poses:
+            raise ValueError(f"SavingSWBC needs one duration per dive pose, got {len(poses)} poses and "
+                             f"{len(durations)} durations")
+        if any(len(p) != go2.NUM_JOINTS for p in poses) or not all(d > 0 for d in durations):
+            raise ValueError("SavingSWBC dive poses need 12 joint targets each and durations > 0")
         self.handle = handle
         self.dt = 1.0 / cfg.timing.control_hz
         yaw = float(scene.go2_start[2])
@@ -98,6 +152,15 @@ class SavingSWBC(SkillController):
             raise ValueError(f"SavingSWBC needs a keeper facing along the x axis (yaw 0 or pi), got yaw {yaw:.3f}")
         self._right_is_world = 1.0 if c > 0 else -1.0
         self._ready = np.asarray(READY_QPOS, dtype=float)
+        self._tuck = np.asarray(TUCK_QPOS, dtype=float)
+        right = tuple(np.clip(np.asarray(p, dtype=float), _LO, _HI) for p in poses)
+        self._frames = {1: right, -1: tuple(mirror_targets(q) for q in right)}
+        self._durations = tuple(float(d) for d in durations)
+        self._vmax = PLAN_SPEED_FRACTION * np.asarray(handle.velocity_limits, dtype=float)
+        self._geoms = np.asarray(handle.geom_ids)
+        self._data: mujoco.MjData | None = None
+        self._model: mujoco.MjModel | None = None
+        self._fixed_geoms = np.zeros(0, dtype=int)
         self._reset_state()
 
     # ------------------------------------------------------------------ state
@@ -105,26 +168,43 @@ class SavingSWBC(SkillController):
         self._tick = 0                 # control ticks since reset
         self._mode = "defer"
         self._target = 0.0
-        self._lunge_dir = 0            # +1: to the robot's right, -1: to its left, 0: none
-        self._lunge_tick = -1          # tick at which the running lunge started (its first act)
-        self._pending = False          # a lunge was requested; it starts at the next act
+        self._dive_dir = 0             # +1: to the robot's right, -1: to its left, 0: none
+        self._phase = "ready"          # ready | dive | getup
+        self._dive_tick = -1           # tick at which the running dive started (its first act)
+        self._pending = ""             # a plan to start at the next act: "dive", "ready" or ""
+        # The running plan: waypoints (n + 1, 12), durations (n), start velocity (12), start tick.
+        self._plan_q = self._ready[None, :].copy()
+        self._plan_T = np.zeros(0)
+        self._plan_v0 = np.zeros(go2.NUM_JOINTS)
+        self._plan_tick = 0
         self._last = self._ready.copy()
+        self._last_v = np.zeros(go2.NUM_JOINTS)
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        self._model, self._data = model, data
+        self._fixed_geoms = np.flatnonzero(model.geom_bodyid == 0)
         self._reset_state()
 
     def get_state(self) -> StateBlob:
-        return {"tick": self._tick, "mode": self._mode, "target": self._target, "lunge_dir": self._lunge_dir,
-                "lunge_tick": self._lunge_tick, "pending": self._pending, "last": self._last.copy()}
+        return {"tick": self._tick, "mode": self._mode, "target": self._target, "dive_dir": self._dive_dir,
+                "phase": self._phase, "dive_tick": self._dive_tick, "pending": self._pending,
+                "plan_q": self._plan_q.copy(), "plan_T": self._plan_T.copy(), "plan_v0": self._plan_v0.copy(),
+                "plan_tick": self._plan_tick, "last": self._last.copy(), "last_v": self._last_v.copy()}
 
     def set_state(self, state: StateBlob) -> None:
         self._tick = int(state["tick"])
         self._mode = str(state["mode"])
         self._target = float(state["target"])
-        self._lunge_dir = int(state["lunge_dir"])
-        self._lunge_tick = int(state["lunge_tick"])
-        self._pending = bool(state["pending"])
+        self._dive_dir = int(state["dive_dir"])
+        self._phase = str(state["phase"])
+        self._dive_tick = int(state["dive_tick"])
+        self._pending = str(state["pending"])
+        self._plan_q = np.array(state["plan_q"], dtype=float)
+        self._plan_T = np.array(state["plan_T"], dtype=float)
+        self._plan_v0 = np.array(state["plan_v0"], dtype=float)
+        self._plan_tick = int(state["plan_tick"])
         self._last = np.array(state["last"], dtype=float)
+        self._last_v = np.array(state["last_v"], dtype=float)
 
     # ------------------------------------------------------------------ command
     def set_command(self, command: Any) -> None:
@@ -134,34 +214,79 @@ class SavingSWBC(SkillController):
         want = 0
         if mode == "cover" and abs(y) >= CENTRE_BAND:
             want = 1 if y * self._right_is_world > 0 else -1
-        if want != self._lunge_dir:
-            self._lunge_dir = want
-            self._pending = want != 0
-            self._lunge_tick = -1
+        if want != self._dive_dir:
+            self._dive_dir = want
+            self._pending = "dive" if want != 0 else "ready"
+
+    # ------------------------------------------------------------------ planning
+    def _plan(self, waypoints: tuple[np.ndarray, ...], durations: tuple[float, ...]) -> None:
+        """Start a chain of quintics from the setpoint in force through ``waypoints``; each segment lasts at
+        least its design duration and as long as the speed limits need."""
+        q = [self._last.copy()]
+        T = []
+        v0 = self._last_v.copy()
+        for k, (w, d) in enumerate(zip(waypoints, durations, strict=True)):
+            T.append(feasible_duration(q[-1], v0 if k == 0 else np.zeros_like(v0), w, d, self._vmax))
+            q.append(np.asarray(w, dtype=float))
+        self._plan_q = np.array(q)
+        self._plan_T = np.array(T)
+        self._plan_v0 = np.clip(v0, -self._vmax, self._vmax)
+        self._plan_tick = self._tick
+
+    def _setpoint(self) -> tuple[np.ndarray, np.ndarray]:
+        t = (self._tick - self._plan_tick) * self.dt
+        for k, T in enumerate(self._plan_T):
+            if t < T:
+                v0 = self._plan_v0 if k == 0 else np.zeros(go2.NUM_JOINTS)
+                return quintic(self._plan_q[k], v0, self._plan_q[k + 1], float(T), t)
+            t -= T
+        return self._plan_q[-1].copy(), np.zeros(go2.NUM_JOINTS)
+
+    def _plan_done(self) -> bool:
+        return (self._tick - self._plan_tick) * self.dt >= float(self._plan_T.sum())
+
+    # ------------------------------------------------------------------ contacts
+    def _supported(self) -> bool:
+        """Whether any Go2 geom touches the ground or another fixed geom (MuJoCo's current contacts)."""
+        d = self._data
+        if d is None or d.ncon == 0:
+            return False
+        pairs = d.contact.geom[: d.ncon]
+        mine = np.isin(pairs, self._geoms)
+        fixed = np.isin(pairs, self._fixed_geoms)
+        return bool(np.any((mine[:, 0] & fixed[:, 1]) | (mine[:, 1] & fixed[:, 0])))
+
+    def committed(self) -> bool:
+        """True while a dive runs and the body is airborne (no Go2 geom in contact with anything fixed)."""
+        return self._phase == "dive" and not self._supported()
+
+    def _at_rest(self) -> bool:
+        d = self._data
+        if d is None:
+            return False
+        v = d.qvel[self.handle.dof_adr[:3]]
+        return bool(np.linalg.norm(v) < REST_SPEED)
 
     # ------------------------------------------------------------------ control
-    def _targets(self) -> np.ndarray:
-        if self._lunge_dir == 0:
-            return self._ready
-        tau = (self._tick - self._lunge_tick) * self.dt
-        frames = _RIGHT_FRAMES if self._lunge_dir > 0 else _LEFT_FRAMES
-        if tau >= RECOVER_AFTER_S:
-            w = min(1.0, (tau - RECOVER_AFTER_S) / RECOVER_BLEND_S)
-            return (1.0 - w) * frames[-1] + w * self._ready
-        for end, q in zip(_FRAME_ENDS, frames, strict=True):
-            if tau < end:
-                return q
-        return frames[-1]
-
     def act(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        if self._pending:
-            self._lunge_tick = self._tick
-            self._pending = False
-        q = self._targets()
-        self.handle.write_command(data, q)
-        self._last = q.copy()
+        self._data, self._model = data, model
+        if self._pending == "dive":
+            self._plan(self._frames[self._dive_dir], self._durations)
+            self._phase, self._dive_tick = "dive", self._tick
+        elif self._pending == "ready":
+            self._plan((self._ready,), (RETURN_DURATION,))
+            self._phase = "ready"
+        self._pending = ""
+        if (self._phase == "dive" and (self._tick - self._dive_tick) * self.dt >= GET_UP_AFTER_S
+                and self._supported() and self._at_rest()):
+            self._plan((self._tuck, self._ready), GET_UP_DURATIONS)
+            self._phase = "getup"
+        q, qd = self._setpoint()
+        self.handle.write_command(data, q, qd)
+        self._last, self._last_v = q, qd
         self._tick += 1
 
     def info(self) -> dict[str, float]:
-        tau = (self._tick - self._lunge_tick) * self.dt if self._lunge_dir != 0 and self._lunge_tick >= 0 else -1.0
-        return {"lunge_dir": float(self._lunge_dir), "lunge_time": float(tau), "cover": float(self._mode == "cover")}
+        tau = (self._tick - self._dive_tick) * self.dt if self._phase != "ready" and self._dive_tick >= 0 else -1.0
+        return {"dive_dir": float(self._dive_dir), "dive_time": float(tau), "cover": float(self._mode == "cover"),
+                "getup": float(self._phase == "getup")}
