@@ -2,13 +2,13 @@
 by optimisation in the game's own simulation.
 
     python -m actors.keeper_design [--generations 12] [--population 16] [--minutes 10] [--seed 0] [--json OUT]
-                                   [--init JSON]
+                                   [--init JSON] [--sigma 0.2]
 
 A cross-entropy search (numpy only) over the 39 numbers of a dive to the robot's right: three poses of
 12 joint targets (load, push, reach) and the three segments' design durations. Each candidate is scored in
-:class:`actors.env.PenaltyEnv` on a handful of shots into the right region at β 0.8 (lateral 0.55 / 0.85 /
-1.15 m, rolled and lifted with 2 m/s vertical speed; ``cover`` issued at the launch decision), with the
-env's realized-physics outcome:
+:class:`actors.env.PenaltyEnv` on 15 shots into the right region at β 0.8 (lateral 0.55 / 0.85 / 1.0 / 1.1 /
+1.2 m, rolled and lifted with 1.5 and 3 m/s vertical speed, after 0–2 decisions of deferring; ``cover``
+issued at the launch decision), with the env's realized-physics outcome:
 
 * +1 per save (the touched ball stays out of the mouth);
 * for a shot that goes in, up to +0.5 for how close the keeper's collision geoms came to the ball
@@ -42,9 +42,10 @@ from swbc.hold import HoldSWBC
 from swbc.robots import go2
 from swbc.saving import DIVE_DURATIONS, DIVE_POSES, SavingSWBC
 
-#: (lateral target on the goal plane (m), vertical launch speed (m/s)) of the design shots, right side.
-DESIGN_SHOTS: tuple[tuple[float, float], ...] = ((0.55, 0.0), (0.85, 0.0), (1.15, 0.0),
-                                                 (0.55, 2.0), (0.85, 2.0), (1.15, 2.0))
+#: (lateral target on the goal plane (m), vertical launch speed (m/s), wait) of the design shots, right side.
+#: The keeper defers for ``wait`` decisions before the launch (it settles from its jittered start).
+DESIGN_SHOTS: tuple[tuple[float, float, int], ...] = tuple(
+    (y, lift, (i + j) % 3) for i, lift in enumerate((0.0, 1.5, 3.0)) for j, y in enumerate((0.55, 0.85, 1.0, 1.1, 1.2)))
 BETA = 0.8
 NEAR_SCALE = 0.15
 MIN_DURATION = 0.02
@@ -95,8 +96,10 @@ def score(env, x: np.ndarray, seed: int) -> tuple[float, dict]:
     speed = BETA * env.cfg.launch.nominal_speed
     cover = KeeperCommand("cover", float(env.cfg.pitch.region_centers[-1]))
     base_x = env.scene.go2_start[0]
-    for i, (y, lift) in enumerate(DESIGN_SHOTS):
+    for i, (y, lift, wait) in enumerate(DESIGN_SHOTS):
         env.reset(seed=seed + i)
+        for _ in range(wait):
+            env.step_commands(None, KeeperCommand("defer"))
         v, w = shot_velocity(env.cfg, y, lift, speed)
         launch_shot(env, v, w)
         near = NEAR_SCALE * 10
@@ -120,12 +123,12 @@ def score(env, x: np.ndarray, seed: int) -> tuple[float, dict]:
 
 
 def search(generations: int, population: int, minutes: float, seed: int, cfg: EnvConfig,
-           init: dict | None = None, dump: str = "") -> dict:
+           init: dict | None = None, dump: str = "", sigma0: float = 0.2) -> dict:
     """Cross-entropy search from the current constants; returns the best candidate found."""
     rng = np.random.default_rng(seed)
     env, _ = make_design_env(cfg)
     mean = pack(DIVE_POSES, DIVE_DURATIONS) if init is None else pack(init["poses"], init["durations"])
-    sigma = np.r_[np.full(36, 0.2), np.full(3, 0.04)]
+    sigma = np.r_[np.full(36, sigma0), np.full(3, 0.2 * sigma0)]
     floor = np.r_[np.full(36, 0.03), np.full(3, 0.005)]
     n_elite = max(2, population // 4)
     best_x, (best_s, best_info) = mean.copy(), score(env, mean, seed=1000)
@@ -170,15 +173,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default="", help="write the result here (and the best so far after every generation)")
+    ap.add_argument("--sigma", type=float, default=0.2, help="initial search spread of the pose angles (rad)")
     ap.add_argument("--init", default="", help="start from the poses and durations of this JSON (default: the constants)")
     args = ap.parse_args(argv)
-    if args.generations < 1 or args.population < 4 or args.minutes <= 0:
-        ap.error("needs --generations >= 1, --population >= 4 and --minutes > 0")
+    if args.generations < 1 or args.population < 4 or args.minutes <= 0 or args.sigma <= 0:
+        ap.error("needs --generations >= 1, --population >= 4, --minutes > 0 and --sigma > 0")
     init = None
     if args.init:
         with open(args.init) as f:
             init = json.load(f)
-    out = search(args.generations, args.population, args.minutes, args.seed, EnvConfig(), init, args.json)
+    out = search(args.generations, args.population, args.minutes, args.seed, EnvConfig(), init, args.json, args.sigma)
     print("DIVE_POSES = (")
     for p in out["poses"]:
         print(f"    {p},")

@@ -73,16 +73,18 @@ TUCK_QPOS: tuple[float, ...] = (0.0, 1.2, -2.6) * 4
 #: A dive to the robot's right (body -y): the load, push and reach poses, 12 joint targets each in
 #: go2.JOINTS order (FL, FR, RL, RR legs, each hip, thigh, calf; rad), and each segment's design duration (s)
 #: (the speed limits may stretch a segment; see :func:`feasible_duration`). Obtained by the cross-entropy
-#: search of ``python -m actors.keeper_design`` in the game's simulation, in two bounded stages from the
-#: earlier hand-set keyframes: ``--seed 1 --minutes 7`` (28 generations of 16), then ``--seed 2 --minutes 7
-#: --init <stage 1>`` (30 generations): design score 1.75 of 1.75 (6/6 design shots saved, no fall), the
-#: same on re-scored jitter seeds. Re-derive rather than edit by hand.
+#: search of ``python -m actors.keeper_design`` in the game's simulation, in three bounded stages from the
+#: earlier hand-set keyframes: ``--seed 1 --minutes 7`` and ``--seed 2 --minutes 7 --init <stage 1>`` on six
+#: shots (0.55 / 0.85 / 1.15 m, lift 0 / 2 m/s; 6/6 saved, no fall), then ``--seed 3 --minutes 7 --population
+#: 12 --sigma 0.07 --init <stage 2>`` on the 15 shots of ``DESIGN_SHOTS`` (20 generations: 15/15 saved on the
+#: search's jitter seeds, 11/15 re-scored on fresh ones). Chosen over stage 2 by 80 random region shots
+#: (``actors.check_keeper``'s protocol, rng seed 99): 0.89 saved against 0.84. Re-derive rather than edit.
 DIVE_POSES: tuple[tuple[float, ...], ...] = (
-    (0.704, 0.749, -2.691, -0.92, 0.953, -2.594, 0.522, 0.583, -2.669, -0.98, 0.879, -1.739),
-    (-0.596, 0.817, -0.87, -0.203, 0.453, -2.516, -0.176, 1.42, -1.485, -0.884, 1.54, -2.599),
-    (-0.856, 1.049, -1.356, -1.044, 0.138, -1.213, -0.236, 0.046, -1.006, -0.243, 1.343, -0.983),
+    (0.615, 0.733, -2.581, -0.977, 0.848, -2.549, 0.619, 0.459, -2.61, -0.977, 0.862, -1.853),
+    (-0.526, 0.897, -0.838, -0.21, 0.504, -2.444, -0.086, 1.436, -1.459, -0.97, 1.568, -2.598),
+    (-0.757, 1.052, -1.308, -1.037, 0.151, -1.212, -0.052, 0.098, -1.039, -0.242, 1.393, -0.98),
 )
-DIVE_DURATIONS: tuple[float, ...] = (0.062, 0.052, 0.288)
+DIVE_DURATIONS: tuple[float, ...] = (0.079, 0.065, 0.304)
 
 _LO = np.array([r[0] for r in go2.JOINT_RANGES])
 _HI = np.array([r[1] for r in go2.JOINT_RANGES])
