@@ -2,7 +2,7 @@
 by optimisation in the game's own simulation.
 
     python -m actors.keeper_design [--generations 12] [--population 16] [--minutes 10] [--seed 0] [--json OUT]
-                                   [--init JSON] [--sigma 0.2]
+                                   [--init JSON] [--sigma 0.2] [--repeats 1]
 
 A cross-entropy search (numpy only) over the 39 numbers of a dive to the robot's right: three poses of
 12 joint targets (load, push, reach) and the three segments' design durations. Each candidate is scored in
@@ -85,7 +85,7 @@ def _min_distance(env, ball_geom: int, geoms: np.ndarray) -> float:
     return best
 
 
-def score(env, x: np.ndarray, seed: int) -> tuple[float, dict]:
+def score(env, x: np.ndarray, seed: int, repeats: int = 1) -> tuple[float, dict]:
     """The design objective of one candidate (module docstring) and its per-shot outcomes."""
     poses, durations = unpack(x)
     env.keeper = SavingSWBC(env.scene.go2, env.cfg, env.scene, poses=poses, durations=durations)
@@ -96,7 +96,8 @@ def score(env, x: np.ndarray, seed: int) -> tuple[float, dict]:
     speed = BETA * env.cfg.launch.nominal_speed
     cover = KeeperCommand("cover", float(env.cfg.pitch.region_centers[-1]))
     base_x = env.scene.go2_start[0]
-    for i, (y, lift, wait) in enumerate(DESIGN_SHOTS):
+    shots = [(i + 100 * r, shot) for r in range(repeats) for i, shot in enumerate(DESIGN_SHOTS)]
+    for i, (y, lift, wait) in shots:
         env.reset(seed=seed + i)
         for _ in range(wait):
             env.step_commands(None, KeeperCommand("defer"))
@@ -119,11 +120,11 @@ def score(env, x: np.ndarray, seed: int) -> tuple[float, dict]:
         s -= 2.0 * max(0.0, r.max_speed_ratio_go2 - 1.0)
         total += s
         outcomes.append(r.outcome if not r.keeper_fell else r.outcome + "+fell")
-    return total / len(DESIGN_SHOTS), {"outcomes": outcomes}
+    return total / len(shots), {"outcomes": outcomes}
 
 
 def search(generations: int, population: int, minutes: float, seed: int, cfg: EnvConfig,
-           init: dict | None = None, dump: str = "", sigma0: float = 0.2) -> dict:
+           init: dict | None = None, dump: str = "", sigma0: float = 0.2, repeats: int = 1) -> dict:
     """Cross-entropy search from the current constants; returns the best candidate found."""
     rng = np.random.default_rng(seed)
     env, _ = make_design_env(cfg)
@@ -131,7 +132,7 @@ def search(generations: int, population: int, minutes: float, seed: int, cfg: En
     sigma = np.r_[np.full(36, sigma0), np.full(3, 0.2 * sigma0)]
     floor = np.r_[np.full(36, 0.03), np.full(3, 0.005)]
     n_elite = max(2, population // 4)
-    best_x, (best_s, best_info) = mean.copy(), score(env, mean, seed=1000)
+    best_x, (best_s, best_info) = mean.copy(), score(env, mean, seed=1000, repeats=repeats)
     history = [best_s]
     print(f"[design] start: {best_s:.3f} {best_info['outcomes']}", flush=True)
     t0 = time.perf_counter()
@@ -141,7 +142,7 @@ def search(generations: int, population: int, minutes: float, seed: int, cfg: En
         xs[:, 36:] = np.maximum(xs[:, 36:], MIN_DURATION)
         scores = []
         for x in xs:
-            s, info = score(env, x, seed=1000)   # common random numbers: the same jitter for all
+            s, info = score(env, x, seed=1000, repeats=repeats)   # common random numbers: the same jitter for all
             scores.append(s)
             if s > best_s:
                 best_x, best_s, best_info = x.copy(), s, info
@@ -159,7 +160,7 @@ def search(generations: int, population: int, minutes: float, seed: int, cfg: En
         if time.perf_counter() - t0 > 60 * minutes:
             break
     # Re-score the best on fresh jitter seeds, so that a lucky candidate shows.
-    check, check_info = score(env, best_x, seed=5000)
+    check, check_info = score(env, best_x, seed=5000, repeats=repeats)
     poses, durations = unpack(best_x)
     return {"poses": poses, "durations": durations, "score": best_s, "rescore": check,
             "rescore_outcomes": check_info["outcomes"], "history": history,
@@ -173,16 +174,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default="", help="write the result here (and the best so far after every generation)")
+    ap.add_argument("--repeats", type=int, default=1, help="jitter seeds per design shot")
     ap.add_argument("--sigma", type=float, default=0.2, help="initial search spread of the pose angles (rad)")
     ap.add_argument("--init", default="", help="start from the poses and durations of this JSON (default: the constants)")
     args = ap.parse_args(argv)
-    if args.generations < 1 or args.population < 4 or args.minutes <= 0 or args.sigma <= 0:
-        ap.error("needs --generations >= 1, --population >= 4, --minutes > 0 and --sigma > 0")
+    if args.generations < 1 or args.population < 4 or args.minutes <= 0 or args.sigma <= 0 or args.repeats < 1:
+        ap.error("needs --generations >= 1, --population >= 4, --minutes > 0, --sigma > 0 and --repeats >= 1")
     init = None
     if args.init:
         with open(args.init) as f:
             init = json.load(f)
-    out = search(args.generations, args.population, args.minutes, args.seed, EnvConfig(), init, args.json, args.sigma)
+    out = search(args.generations, args.population, args.minutes, args.seed, EnvConfig(), init, args.json, args.sigma, args.repeats)
     print("DIVE_POSES = (")
     for p in out["poses"]:
         print(f"    {p},")
