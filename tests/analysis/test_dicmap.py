@@ -81,8 +81,11 @@ def test_full_path_writes_every_key_and_figure(tmp_path, capsys):
     assert data["t_c_lead_s"]["value"] == pytest.approx(0.25, abs=1e-6)      # scripted: between 0.3 and 0.2
     assert data["t_c_lead_s"]["lo"] <= 0.25 <= data["t_c_lead_s"]["hi"]
     assert data["tau_d"] < 0 and data["delta_hat"] > 0 and data["M_G"] > 0
-    assert data["p1"]["value"] > data["p2"]["value"] and data["p1"]["n"] == 4
-    assert 0.5 <= data["mu_bar"] <= 1.0 and data["expl"] >= 0.0
+    # Saves are scored by where the ball goes: this fake keeper is a standing Go2 sliding sideways, and
+    # the smoke kick's ball mostly rides up over its back into the goal, so the cells' rates are not
+    # asserted here (tests/analysis/test_reduced_game.py checks the reduced game on given counts).
+    assert data["p1"]["n"] == data["p2"]["n"] == data["pc"]["n"] == 4
+    assert data["mu_bar"] is None or (0.5 <= data["mu_bar"] <= 1.0 and data["expl"] >= 0.0)
     assert np.allclose(np.sum(data["Q"], axis=0), 1.0) and len(data["g"]) == 2
     assert 0.0 <= data["fisher_p"] <= 1.0 and data["channel"] in ("estimator-mediated", "allocation+estimator")
     names = {p.name for p in out.glob("*.png")}
@@ -101,7 +104,9 @@ def test_slow_keeper_returns_early_through_the_pipeline(tmp_path):
     assert dicmap.main(["--config", SMOKE, "--out", str(out), *args], env_factory=sliding_env(0.4)) == 0
     data = json.loads((out / "dicmap.json").read_text())
     assert data["status"] == "timing not certified" and data["timing_certified"] is False
-    assert data["delta_hat"] <= 0 and "delta_hat" in data["timing_reason"]
+    # Too slow to cover from any tried lead (tau_d undefined), or covering only from too early a lead.
+    assert (data["tau_d"] is None and "tau_d undefined" in data["timing_reason"]) or \
+        (data["delta_hat"] <= 0 and "delta_hat" in data["timing_reason"])
     assert data["p1"] is None and data["channel"] is None
     assert not (out / "posterior_panels.png").exists()
 
