@@ -1,0 +1,139 @@
+"""PNG figures of the reproduction report, drawn from the ``results.json`` data (matplotlib, Agg backend).
+
+* ``readability.png`` — the frozen estimator's accuracy vs lead with Jeffreys intervals, τ̂^c and 0.8;
+* ``beta_replay.png`` — (a) M_G and Δ̂ vs β, (b) fixed-policy deferral coverage vs M_G with Jeffreys
+  intervals and cell counts (paper, Fig. 7), the paper's two points beside ours;
+* ``responders.png`` — save rates of A and D against the nominal and feint initiators, with intervals.
+
+The DIC-Map figures of the β = 0.8 probe (capability vs lead and vs separation, ...) are written by
+:func:`analysis.dicmap_figures.write_figures` into ``figures/dicmap/``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.repro_report import PAPER, READABLE
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _err(cs: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    v = np.array([c["value"] for c in cs])
+    return v, np.clip(np.vstack([v - [c["lo"] for c in cs], np.array([c["hi"] for c in cs]) - v]), 0, None)
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _readability(r: dict[str, Any], out: Path) -> Path | None:
+    bins = [b for b in r["readability"]["bins"] if b["accuracy"] is not None]
+    if not bins:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    v, e = _err([b["accuracy"] for b in bins])
+    ax.errorbar([b["lead_s"] for b in bins], v, yerr=e, marker="o", capsize=3, label="estimator argmax ŷ")
+    ax.axhline(READABLE, color="grey", ls="--", lw=1, label=f"accuracy {READABLE}")
+    ax.axhline(0.5, color="grey", ls=":", lw=1, label="chance (K = 2)")
+    tc = r["probe"].get("tau_c_s")
+    if tc is not None:
+        ax.axvline(tc, color="k", lw=1, label=f"τ̂^c = {tc:.2f} s")
+    ax.axvline(PAPER["probe"]["tau_c_s"], color="tab:red", lw=1, ls="-.", label="paper τ̂^c = 0.29 s")
+    ax.set_xlabel("lead before contact (s)")
+    ax.set_ylabel("accuracy of the final side")
+    ax.set_ylim(-0.03, 1.03)
+    ax.invert_xaxis()
+    ax.legend(fontsize=7)
+    ax.set_title(f"readability ({r['readability']['episodes']} nominal episodes)")
+    return _save(fig, out / "readability.png")
+
+
+def _beta(r: dict[str, Any], out: Path) -> Path | None:
+    br = r["beta_replay"]
+    if not br["betas"]:
+        return None
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    betas = np.array(br["betas"])
+    for key, label, m in (("M_G", "M_G ours", "o-"), ("delta_hat", "Δ̂ ours", "s-")):
+        vals = np.array([np.nan if v is None else v for v in br[key]], float)
+        a.plot(betas, vals, m, label=label)
+    pb = PAPER["beta_replay"]
+    a.plot(pb["betas"], [np.nan if v is None else v for v in pb["M_G"]], "o", mfc="none", color="tab:blue",
+           label="M_G paper")
+    a.plot(pb["betas"], pb["delta_hat"], "s", mfc="none", color="tab:orange", label="Δ̂ paper")
+    a.axhline(0, color="grey", lw=0.8)
+    a.set_xlabel("β (launch-speed scale)")
+    a.set_ylabel("margin (s)")
+    a.set_title("(a) spare-time and no-reaction margins")
+    a.legend(fontsize=7)
+    pts = [(mg, c, beta) for mg, c, beta in zip(br["M_G"], br["coverage"], br["betas"], strict=True)
+           if mg is not None and c is not None]
+    if pts:
+        v, e = _err([c for _, c, _ in pts])
+        b.errorbar([p[0] for p in pts], v, yerr=e, marker="o", capsize=3, ls="-", label="ours (fixed D)")
+        for mg, c, beta in pts:
+            b.annotate(f"β {beta:g}\n{c['k']}/{c['n']}", (mg, c["value"]), textcoords="offset points",
+                       xytext=(5, -18), fontsize=7)
+    pm = [(m, c) for m, c in zip(pb["M_G"], pb["coverage"], strict=True) if m is not None and c is not None]
+    b.plot([m for m, _ in pm], [c["value"] for _, c in pm], "o", mfc="none", color="tab:red", label="paper")
+    b.set_xlabel("responder spare-time margin M_G (s)")
+    b.set_ylabel("deferral coverage")
+    b.set_ylim(-0.03, 1.03)
+    b.set_title("(b) deferral coverage vs M_G (Jeffreys 95 %)")
+    b.legend(fontsize=7)
+    return _save(fig, out / "beta_replay.png")
+
+
+def _responders(r: dict[str, Any], out: Path) -> Path | None:
+    rows = [(k, v["save"]) for k, v in r["responders"].items() if v["save"] is not None]
+    if not rows:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    v, e = _err([c for _, c in rows])
+    x = np.arange(len(rows))
+    ax.bar(x, v, yerr=e, capsize=4, color=["tab:blue" if k.startswith("A") else "tab:green" for k, _ in rows])
+    for i, (_, c) in enumerate(rows):
+        ax.text(i, 0.02, f"{c['k']}/{c['n']}", ha="center", fontsize=8, color="white")
+    fe = PAPER["feint"]
+    for key, val in (("A/feint", fe["follow_early_read"]), ("D/feint", fe["deferral"])):
+        keys = [k for k, _ in rows]
+        if key in keys:
+            ax.plot(keys.index(key), val, "r_", ms=20, mew=2, label="paper (feint)" if key == "A/feint" else None)
+    ax.set_xticks(x, [k for k, _ in rows])
+    ax.set_ylabel("save rate")
+    ax.set_ylim(0, 1.05)
+    ax.set_title("responders at β = 0.8 (Jeffreys 95 %)")
+    ax.legend(fontsize=7)
+    return _save(fig, out / "responders.png")
+
+
+def write_figures(r: dict[str, Any], out: Path) -> list[Path]:
+    """Write the report's own figures into ``out``; returns the paths (DIC-Map's included if present)."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [p for p in (_readability(r, out), _beta(r, out), _responders(r, out)) if p is not None]
+    dic = out / "dicmap"
+    if dic.is_dir():
+        paths += sorted(dic.glob("*.png"))
+    return paths
+
+
+__all__ = ["write_figures"]

@@ -1,0 +1,508 @@
+"""Pure functions of the reproduction report (``python -m analysis.reproduce``): match statistics, the
+mechanism checks, the paper's numbers, and ``report.md`` rendered from the ``results.json`` data.
+
+Nothing here runs a simulation. Matches are any objects with the attributes of
+:class:`actors.matches.MatchRecord` (``outcome``, ``side``, ``read``, ``t_commit``, ``t_contact``,
+``keeper_fell``, ``estimator_reads``); rates are :class:`analysis.stats.Count` with central Jeffreys 95 %
+intervals.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from analysis.stats import Count, fisher_exact_2x2
+
+LEVEL = 0.95
+READABLE = 0.8          # mechanism check (a): accuracy that counts as "readable"
+BETA_CHECK_PROB = 0.95  # mechanism check (b): posterior probability that coverage falls from lowest to highest β
+
+#: The paper's numbers (Sec. IV), by the key under which ours appear in ``results.json``.
+PAPER: dict[str, Any] = {
+    "probe": {"capability_at_0.8m": 0.948, "capability_at_0.5m": 0.020, "sep_at_tc_m": 0.64,
+              "tau_c_s": 0.29, "eta_sensitivity_s": 0.035, "readability": 0.92, "readability_lead_s": 0.5},
+    "beta_replay": {"betas": [0.8, 0.9, 1.0], "M_G": [0.130, None, 0.005], "delta_hat": [0.542, 0.473, 0.417],
+                    "coverage": [{"value": 0.741, "n": 58}, None, {"value": 0.474, "n": 57}]},
+    "responders": {"A": {"episodes": 924, "read": 0.367, "save": 0.240, "lo": 0.212, "hi": 0.268},
+                   "D": {"episodes": 1081, "read": 0.732, "save": 0.246, "lo": 0.220, "hi": 0.272},
+                   "E": {"episodes": 1050, "read": 0.456, "save": 0.422, "lo": 0.392, "hi": 0.452},
+                   "F": {"episodes": 1041, "read": 0.722, "save": 0.472, "lo": 0.442, "hi": 0.502}},
+    "feint": {"deferral": 0.736, "follow_early_read": 0.502},
+}
+
+NOT_BUILT = (
+    "responder E (deferral + decoy) and F (DAgger estimator), and the DAgger estimator itself",
+    "the reactive initiator (revises away from the keeper's observed early motion); the responder table uses "
+    "the nominal and the scripted-feint initiator instead",
+    "class-conditional Q, g_y and Fisher's test on the responder protocol (DIC-Map's own channel step is "
+    "reported), cumulative save rate, terminal keeper position vs crossing point",
+    "league runs v1/v2, Table II and the four posterior panels from league traces",
+    "the Policy-F state recording (read-lock vs side-fixed time, lateral prediction error)",
+    "keyframe strips of a late revision and of an anticipatory save",
+)
+
+
+# ============================================================================================ counts
+def count_json(c: Count | None) -> dict[str, Any] | None:
+    """``{"value", "k", "n", "lo", "hi"}`` of a count with its Jeffreys 95 % interval (None stays None)."""
+    if c is None:
+        return None
+    ci = c.jeffreys(LEVEL)
+    return {"value": c.rate, "k": c.k, "n": c.n, "lo": ci.lo, "hi": ci.hi}
+
+
+def _count(k: int, n: int) -> Count | None:
+    return Count(int(k), int(n)) if n > 0 else None
+
+
+def committed_before_contact(m: Any) -> bool:
+    """The responder committed at a decision before the first foot–ball contact."""
+    return m.read >= 0 and math.isfinite(m.t_contact) and m.t_commit < m.t_contact
+
+
+def deferred(m: Any) -> bool:
+    """The responder took the deferral option: it did not commit on the estimator's confidence (it waited for
+    its deadline or the ball's flight, or never committed)."""
+    return m.read_how != "confidence"
+
+
+def outcome_rates(matches: Sequence[Any]) -> dict[str, dict[str, Any] | None]:
+    """Save, goal, miss, (shooter) fall and keeper-fell rates over all matches."""
+    n = len(matches)
+    out: dict[str, dict[str, Any] | None] = {}
+    for name in ("save", "goal", "miss", "fall", "timeout"):
+        out[name] = count_json(_count(sum(m.outcome == name for m in matches), n))
+    out["keeper_fell"] = count_json(_count(sum(bool(m.keeper_fell) for m in matches), n))
+    return out
+
+
+def read_accuracy(matches: Sequence[Any], k: int) -> Count | None:
+    """Share of matches ending in an aim region whose responder read equals the final side (no read: wrong)."""
+    ended = [m for m in matches if 0 <= m.side < k]
+    return _count(sum(m.read == m.side for m in ended), len(ended))
+
+
+def deferral_coverage(matches: Sequence[Any]) -> Count | None:
+    """Saves among matches with a contact in which the responder took the deferral option (:func:`deferred`);
+    None when none did."""
+    ms = [m for m in matches if math.isfinite(m.t_contact) and deferred(m)]
+    return _count(sum(m.outcome == "save" for m in ms), len(ms))
+
+
+def responder_summary(matches: Sequence[Any], k: int) -> dict[str, Any]:
+    """One row of the responder table: episodes, read accuracy, deferral share, outcome rates."""
+    n = len(matches)
+    with_contact = [m for m in matches if math.isfinite(m.t_contact)]
+    return {"episodes": n, "read_accuracy": count_json(read_accuracy(matches, k)),
+            "deferred": count_json(_count(sum(deferred(m) for m in with_contact), len(with_contact))),
+            "uncommitted_at_contact": count_json(_count(sum(not committed_before_contact(m) for m in with_contact),
+                                                        len(with_contact))),
+            "deferral_coverage": count_json(deferral_coverage(matches)), **outcome_rates(matches)}
+
+
+# ======================================================================================= readability
+@dataclass(frozen=True)
+class LeadAccuracy:
+    """Estimator accuracy at decisions whose lead falls in ``[lo, hi)`` (mean realised lead ``lead``)."""
+
+    lo: float
+    hi: float
+    lead: float
+    count: Count
+
+
+def accuracy_vs_lead(matches: Iterable[Any], k: int, bin_s: float = 0.1, max_lead_s: float = 1.5
+                     ) -> list[LeadAccuracy]:
+    """Accuracy of the estimator's ``argmax ŷ`` against the final side, binned by lead before contact
+    (ascending lead; only matches ending in an aim region; bins without reads are left out)."""
+    if bin_s <= 0 or max_lead_s <= 0:
+        raise ValueError("bin_s and max_lead_s must be > 0")
+    edges = np.arange(0.0, max_lead_s + 1e-9, bin_s)
+    hits = np.zeros(len(edges), int)
+    total = np.zeros(len(edges), int)
+    lead_sum = np.zeros(len(edges))
+    for m in matches:
+        if not 0 <= m.side < k:
+            continue
+        for lead, pred, _conf in m.estimator_reads:
+            if not 0 <= lead < edges[-1] + bin_s:
+                continue
+            i = int(lead // bin_s)
+            hits[i] += int(pred == m.side)
+            total[i] += 1
+            lead_sum[i] += lead
+    return [LeadAccuracy(float(edges[i]), float(edges[i] + bin_s), float(lead_sum[i] / total[i]),
+                         Count(int(hits[i]), int(total[i]))) for i in range(len(edges)) if total[i] > 0]
+
+
+def readable_lead(curve: Sequence[LeadAccuracy], level: float = READABLE) -> float | None:
+    """The largest lead from which the accuracy stays ``>= level`` at every shorter lead up to contact
+    (None when the bin nearest contact is already below ``level``)."""
+    best = None
+    for b in sorted(curve, key=lambda b: b.lead):
+        if b.count.rate < level:
+            break
+        best = b.lead
+    return best
+
+
+# ============================================================================================ checks
+def check_readable(curve: Sequence[LeadAccuracy], tau_c: float | None) -> dict[str, Any]:
+    """(a) The final side is readable (accuracy >= 0.8) at a lead larger than ``τ̂^c``."""
+    lead = readable_lead(curve)
+    if tau_c is None or not math.isfinite(tau_c):
+        return {"passed": None, "status": "not measured", "readable_lead_s": lead, "tau_c_s": None,
+                "why": "no commitment lead: the continuation probe found no crossing"}
+    above = [b for b in curve if b.lead > tau_c]
+    best = max(above, key=lambda b: b.count.rate, default=None)
+    passed = lead is not None and lead > tau_c
+    out = {"passed": bool(passed), "status": "pass" if passed else "fail", "readable_lead_s": lead,
+           "tau_c_s": tau_c, "criterion": f"accuracy >= {READABLE} at every lead up to contact from some "
+                                          "lead > tau_c (estimator argmax, nominal initiator)"}
+    if best is not None:
+        out["best_above_tau_c"] = {"lead_s": best.lead, **(count_json(best.count) or {})}
+    return out
+
+
+def prob_lower(a: Count, b: Count, draws: int = 200_000, seed: int = 0) -> float:
+    """Posterior probability that the rate of ``b`` is below that of ``a`` (independent Jeffreys posteriors)."""
+    rng = np.random.default_rng(seed)
+    pa = rng.beta(a.k + 0.5, a.n - a.k + 0.5, draws)
+    pb = rng.beta(b.k + 0.5, b.n - b.k + 0.5, draws)
+    return float(np.mean(pb < pa))
+
+
+def check_beta(betas: Sequence[float], coverage: Sequence[Count | None]) -> dict[str, Any]:
+    """(b) Higher β lowers deferral coverage: P(coverage at the highest β < at the lowest β) >= 0.95."""
+    pairs = [(b, c) for b, c in zip(betas, coverage, strict=True) if c is not None]
+    if len(pairs) < 2:
+        return {"passed": None, "status": "not measured", "why": "fewer than two β with deferral episodes"}
+    (b_lo, c_lo), (b_hi, c_hi) = min(pairs), max(pairs)
+    p = prob_lower(c_lo, c_hi)
+    passed = p >= BETA_CHECK_PROB
+    return {"passed": bool(passed), "status": "pass" if passed else "fail", "prob_lower": p,
+            "low_beta": b_lo, "high_beta": b_hi, "low": count_json(c_lo), "high": count_json(c_hi),
+            "criterion": f"posterior P(p_C at beta {b_hi:g} < p_C at beta {b_lo:g}) >= {BETA_CHECK_PROB}"}
+
+
+def check_estimator_vs_deferral(rows: dict[str, Any]) -> dict[str, Any]:
+    """(c) Replacing the estimator raises the save rate more than deferral does: needs responder F."""
+    if "F" not in rows:
+        return {"passed": None, "status": "not measured",
+                "why": "responder F (DAgger estimator) is not built in this reproduction"}
+    raise NotImplementedError("responder F")
+
+
+def feint_comparison(deferral: Sequence[Any], follow: Sequence[Any]) -> dict[str, Any]:
+    """Save rate against the scripted feint: deferral (D) vs following the early read (A), Fisher's test."""
+    a = _count(sum(m.outcome == "save" for m in deferral), len(deferral))
+    b = _count(sum(m.outcome == "save" for m in follow), len(follow))
+    out: dict[str, Any] = {"deferral": count_json(a), "follow_early_read": count_json(b)}
+    if a is not None and b is not None:
+        out["fisher_p"] = fisher_exact_2x2(a, b).p_value
+    return out
+
+
+# ===================================================================================== DIC-Map data
+def _pooled(counts: Sequence[str]) -> Count | None:
+    cs = [Count.parse(c) for c in counts]
+    return _count(sum(c.k for c in cs), sum(c.n for c in cs))
+
+
+def probe_summary(dicmap: dict[str, Any], curve: Sequence[LeadAccuracy]) -> dict[str, Any]:
+    """The continuation-probe rows of the report from a DIC-Map ``report_json`` dict and the estimator's
+    readability curve: ``τ̂^c`` with its interval, separation there, η-span, and per lead bin the pooled
+    capability of the commanded revisions (columns ``i->y`` with ``y ≠ i``)."""
+    tc = dicmap.get("t_c_lead_s") or {}
+    cap = dicmap.get("capability") or {}
+    outcomes = [str(o) for o in cap.get("outcomes", [])]
+    revise = [j for j, o in enumerate(outcomes) if "->" in o and o.split("->")[0] != o.split("->")[1]]
+    rows = []
+    for i, lead in enumerate(cap.get("leads_s", [])):
+        c = _pooled([cap["counts"][i][j] for j in revise]) if revise else None
+        if c is None:
+            continue
+        ci = count_json(c) or {}
+        rows.append({"lead_s": lead, "separation_m": cap["separation_m"][i], "C": ci["value"], "lo": ci["lo"],
+                     "hi": ci["hi"], "k": c.k, "n": c.n, "episodes": cap["episodes"][i]})
+    rows.sort(key=lambda r: -r["lead_s"])
+    est05 = next((x for x in curve if x.lo <= 0.5 < x.hi), None)
+    read = dicmap.get("readability") or {}
+    log05 = None
+    if read.get("leads_s"):
+        j = int(np.argmin([abs(v - 0.5) for v in read["leads_s"]]))
+        log05 = read["accuracy"][j]
+    run = dicmap.get("run") or {}
+    sens = dicmap.get("eta_sensitivity") or {}
+    return {"tau_c_s": tc.get("value"), "tau_c_lo": tc.get("lo"), "tau_c_hi": tc.get("hi"),
+            "tau_c_censored": tc.get("censored"), "sep_at_tc_m": dicmap.get("sep_at_tc_m"),
+            "eta_span_s": sens.get("span_s"), "capability_rows": rows,
+            "estimator_acc_at_0.5": None if est05 is None else count_json(est05.count),
+            "logistic_acc_at_0.5": log05, "nominal_episodes": run.get("nominal_episodes"),
+            "rollouts": run.get("rollouts"), "status": dicmap.get("status")}
+
+
+def beta_table(betas: Sequence[float], maps: dict[float, dict[str, Any]], replay: dict[float, Sequence[Any]],
+               tau_c: float | None, latency: float) -> dict[str, Any]:
+    """Per β: ``M_G``, ``τ^d`` and the interventional ``p_C`` from that β's DIC-Map run, ``Δ̂ = τ̂^c − τ^d + ℓ``
+    with the given ``τ̂^c``, and the fixed-policy deferral coverage and save rate of the ``replay`` matches."""
+    out: dict[str, Any] = {k: [] for k in ("betas", "M_G", "tau_d", "tau_d_censored", "t_cover_s", "delta_hat",
+                                          "interventional_pc", "coverage", "save_rate", "episodes")}
+    for b in betas:
+        m = maps.get(b, {})
+        td = m.get("tau_d")
+        out["betas"].append(float(b))
+        out["M_G"].append(m.get("M_G"))
+        out["tau_d"].append(td)
+        out["tau_d_censored"].append(bool(m.get("tau_d_censored", False)))
+        out["t_cover_s"].append(m.get("t_cover_s"))
+        ok = td is not None and tau_c is not None and math.isfinite(tau_c)
+        out["delta_hat"].append(float(tau_c - td + latency) if ok else None)
+        out["interventional_pc"].append(m.get("pc"))
+        ms = list(replay.get(b, []))
+        out["coverage"].append(count_json(deferral_coverage(ms)))
+        out["save_rate"].append(count_json(_count(sum(x.outcome == "save" for x in ms), len(ms))))
+        out["episodes"].append(len(ms))
+    return out
+
+
+def mean_commit_lead(matches: Sequence[Any]) -> float | None:
+    """Mean of ``t_contact − t_commit`` over matches with a read and a contact (s; negative: after contact)."""
+    v = [m.t_contact - m.t_commit for m in matches if m.read >= 0 and math.isfinite(m.t_contact)]
+    return float(np.mean(v)) if v else None
+
+
+def _commit_sentence(name: str, lead: float | None, switch_lead: float = 0.45) -> str:
+    if lead is None:
+        return f" {name} made no read against the feint."
+    when = "before" if lead > switch_lead else "after"
+    return (f" {name} commits on average {lead:.2f} s before contact, {when} the switch {switch_lead} s before "
+            f"contact" + (", so it follows the first aim." if when == "before" else "."))
+
+
+def differences(r: dict[str, Any]) -> list[str]:
+    """Plain sentences where our numbers differ from the paper's, with the reason we can name."""
+    out: list[str] = []
+    P = PAPER
+    fe = r["feint"]
+    d, a = fe.get("deferral"), fe.get("follow_early_read")
+    if d is not None and a is not None:
+        if d["value"] == a["value"]:
+            direction = "no difference (the paper: deferral higher)."
+        elif d["value"] > a["value"]:
+            direction = "the same direction as the paper"
+        else:
+            direction = "the opposite direction to the paper"
+        if d["value"] != a["value"] and fe.get("fisher_p") is not None:
+            direction += (f", {'resolved' if fe['fisher_p'] < 0.05 else 'not resolved'} at this count "
+                          f"(Fisher p = {fe['fisher_p']:.3g}).")
+        out.append(
+            f"**Feint:** deferral saves {d['value']:.3f} and following the early read {a['value']:.3f} (paper "
+            f"{P['feint']['deferral']} vs {P['feint']['follow_early_read']}): " + direction
+            + "".join(_commit_sentence(name, r["responders"].get(f"{name}/feint", {}).get("mean_commit_lead_s"))
+                      for name in ("A", "D")))
+    br = r["beta_replay"]
+    cov = [c for c in br["coverage"] if c is not None]
+    if len(cov) >= 2:
+        out.append(
+            f"**β replay:** our fixed-policy deferral coverage goes {cov[0]['value']:.3f} (n = {cov[0]['n']}) → "
+            f"{cov[-1]['value']:.3f} (n = {cov[-1]['n']}) from β {br['betas'][0]:g} to {br['betas'][-1]:g} "
+            f"(paper 0.741 → 0.474). Our fixed responder is the scripted D, not a learned league policy, and "
+            "our keeper's cover time differs from the paper's, so the levels differ.")
+    mg = [v for v in br["M_G"] if v is not None]
+    if len(mg) >= 2:
+        out.append(f"**M_G:** ours {mg[0]:.3f} → {mg[-1]:.3f} s (paper 0.130 → 0.005 s): M_G = t_flight − "
+                   "t_cover depends on our Go2 skill's fastest cover, which is not the paper's keeper.")
+    ra = r["responders"]
+    if "A/nominal" in ra and ra["A/nominal"]["read_accuracy"] is not None:
+        out.append(
+            f"**Read accuracy:** against the nominal initiator A reads {ra['A/nominal']['read_accuracy']['value']:.3f}"
+            " and D " + (f"{ra['D/nominal']['read_accuracy']['value']:.3f}" if ra.get("D/nominal", {}).get(
+                "read_accuracy") else "—")
+            + " (paper, reactive initiator: A 0.367, D 0.732). The paper's low A accuracy comes from an "
+            "initiator that revises away from the keeper's early motion; we have no reactive initiator, so the "
+            "numbers are not comparable and Table I is not reproduced.")
+    return out
+
+
+# ============================================================================================== cost
+def core_hours(phases: dict[str, dict[str, float]], paper_units: dict[str, float], cores: int) -> dict[str, Any]:
+    """Estimated core-hours of the paper budget: per phase, measured ``wall_s × cores / units`` of this run
+    times the paper's units; phases this run did not time are left out (and listed)."""
+    per, missing, total = {}, [], 0.0
+    for name, units in paper_units.items():
+        ph = phases.get(name)
+        if not ph or ph.get("units", 0) <= 0:
+            missing.append(name)
+            continue
+        sec_per_unit = ph["wall_s"] * cores / ph["units"]
+        per[name] = {"core_s_per_unit": sec_per_unit, "paper_units": units,
+                     "core_hours": sec_per_unit * units / 3600.0}
+        total += per[name]["core_hours"]
+    return {"phases": per, "total_core_hours": total, "not_timed": missing, "cores": cores}
+
+
+# ========================================================================================== markdown
+def _f(v: Any, nd: int = 3) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "—"
+    return f"{v:.{nd}f}" if isinstance(v, (float, int)) and not isinstance(v, bool) else str(v)
+
+
+def _c(c: dict[str, Any] | None) -> str:
+    """``0.500 [0.30, 0.70] (5/10)``."""
+    if c is None:
+        return "— (n = 0)"
+    return f"{c['value']:.3f} [{c['lo']:.2f}, {c['hi']:.2f}] ({c['k']}/{c['n']})"
+
+
+def _differ(ours: float | None, paper: float | None, tol: float) -> bool:
+    return ours is None or paper is None or abs(ours - paper) > tol
+
+
+def render_markdown(r: dict[str, Any]) -> str:
+    """``report.md`` from the ``results.json`` data ``r`` (see :mod:`analysis.reproduce`)."""
+    P = PAPER
+    L: list[str] = []
+    add = L.append
+    run = r["run"]
+    add(f"# Reproduction of the paper's Section IV — budget `{run['budget']}`\n")
+    add(f"Command: `{run['command']}`  \nCommit: `{run['commit']}`  \nWall time: {run['wall_s']:.0f} s on "
+        f"{run['workers']} worker(s) ({run['backend']}); machine: {run['machine']}.\n")
+    add("Every number below is measured by this command in this run (counts are `k/n`; intervals are central "
+        "Jeffreys 95 % intervals). The paper's numbers come from its Isaac Lab system with learned skills; "
+        "ours from the MuJoCo model-based skills of this repository, so they need not agree: where they differ "
+        "a sentence says so and why.\n")
+    est = r["estimator"]
+    add("## Intent estimator\n")
+    add(f"`{est['path']}` — {'trained in this run' if est['trained_here'] else 'loaded (trained before this run)'}"
+        f" on {est.get('num_train', '?')} + {est.get('num_val', '?')} nominal-rollout histories; "
+        f"validation accuracy {_f(est.get('val_accuracy'))} (all pre-contact decisions pooled; by lead below).\n")
+
+    # ---- probe
+    pr = r["probe"]
+    add("## Continuation probe (DIC-Map, β = 0.8)\n")
+    add("| quantity | paper | ours |\n|---|---|---|")
+    add(f"| commitment lead τ̂^c (η = 0.5) | {P['probe']['tau_c_s']} s | {_f(pr['tau_c_s'])} s "
+        f"[{_f(pr['tau_c_lo'])}, {_f(pr['tau_c_hi'])}] ({pr['tau_c_censored']}) |")
+    add(f"| foot–ball separation at τ̂^c | {P['probe']['sep_at_tc_m']} m | {_f(pr['sep_at_tc_m'])} m |")
+    add(f"| η-sensitivity of the lead (η 0.3 → 0.7) | {P['probe']['eta_sensitivity_s'] * 1000:.0f} ms | "
+        f"{_f(None if pr['eta_span_s'] is None else pr['eta_span_s'] * 1000, 0)} ms |")
+    add(f"| readability ~0.5 s before contact | {P['probe']['readability']} | estimator "
+        f"{_c(pr.get('estimator_acc_at_0.5'))}; logistic readout {_f(pr.get('logistic_acc_at_0.5'))} |")
+    add(f"| nominal episodes / rollouts | — | {pr['nominal_episodes']} / {pr['rollouts']} |\n")
+    add("Ĉ (joint over the commanded revisions, Jeffreys interval) against lead and separation:\n")
+    add("| lead (s) | separation (m) | Ĉ | interval | episodes |\n|---|---|---|---|---|")
+    for row in pr["capability_rows"]:
+        add(f"| {row['lead_s']:.3f} | {_f(row['separation_m'])} | {row['C']:.3f} | [{row['lo']:.2f}, "
+            f"{row['hi']:.2f}] | {row['n']} |")
+    add("")
+    if _differ(pr["tau_c_s"], P["probe"]["tau_c_s"], 0.03):
+        add(f"**Differs:** our commitment lead is {_f(pr['tau_c_s'])} s against the paper's 0.29 s. The lead is "
+            "set by our model-based G1 kick (how late its swing can still re-aim), not by a learned skill, so "
+            "the point where a revision stops working sits elsewhere; nothing here is tuned toward 0.29 s.\n")
+    add("![capability vs lead](figures/dicmap/capability_vs_lead.png)\n")
+    add("![capability vs separation](figures/dicmap/capability_vs_separation.png)\n")
+    add("### Readability vs lead (frozen estimator, nominal initiator, deferring keeper)\n")
+    add("| lead bin (s) | mean lead | accuracy |\n|---|---|---|")
+    for b in r["readability"]["bins"]:
+        add(f"| [{b['lo']:.1f}, {b['hi']:.1f}) | {b['lead_s']:.3f} | {_c(b['accuracy'])} |")
+    add(f"\nReadable (accuracy ≥ {READABLE} up to contact) from lead {_f(r['readability']['readable_lead_s'])} s.\n")
+    add("![readability](figures/readability.png)\n")
+
+    # ---- beta
+    br = r["beta_replay"]
+    add("## Fixed-policy β replay (nominal initiator vs responder D, only β changes)\n")
+    add("M_G and τ^d come from DIC-Map's interventional deferral rollouts at each β; Δ̂ = τ̂^c − τ^d + ℓ with "
+        "τ̂^c of the β = 0.8 probe (the body up to contact is identical across β); the deferral coverage is "
+        "the save rate of the *fixed* responder D in the episodes where it was still deferring at contact (no "
+        "oracle: at its deadline it covers its estimator's read). The interventional p_C "
+        "(cover the true side 0.1 s after contact) is shown beside it.\n")
+    add("| β | M_G paper | M_G ours | Δ̂ paper | Δ̂ ours | τ^d ours | coverage paper | coverage ours (fixed D) | "
+        "interventional p_C |\n|---|---|---|---|---|---|---|---|---|")
+    for i, b in enumerate(br["betas"]):
+        pi = P["beta_replay"]["betas"].index(b) if b in P["beta_replay"]["betas"] else None
+        pm = P["beta_replay"]["M_G"][pi] if pi is not None else None
+        pd = P["beta_replay"]["delta_hat"][pi] if pi is not None else None
+        pc = P["beta_replay"]["coverage"][pi] if pi is not None else None
+        pcs = "—" if pc is None else f"{pc['value']} (n = {pc['n']})"
+        add(f"| {b:g} | {_f(pm)} | {_f(br['M_G'][i])} | {_f(pd)} | {_f(br['delta_hat'][i])} | "
+            f"{_f(br['tau_d'][i])}{' (censored)' if br['tau_d_censored'][i] else ''} | {pcs} | "
+            f"{_c(br['coverage'][i])} | {_c(br['interventional_pc'][i])} |")
+    add("")
+    add("![beta](figures/beta_replay.png)\n")
+
+    # ---- responders
+    add("## Responders A and D at β = 0.8\n")
+    add("A (commit-on-read) covers its estimator's argmax once the confidence passes 0.8. D (deferral) ignores "
+        "the confidence and waits for a deadline it can see — the shooter's pelvis within 0.24 m of the ball, "
+        "0.15–0.25 s before a nominal contact — and then covers its estimator's argmax (the ball's flight, if "
+        "seen first). *Deferred* = did not commit on confidence. Initiators: `nominal` (one aim) and `feint` "
+        "(one switch to the other region 0.45 s before its own nominal contact, a pre-pass of the same seed). "
+        "The paper's Table I plays a *reactive* initiator (not built here), so its rows are for reference only. "
+        "A keeper dive ends on the ground, so 'keeper down' counts dives, not failures.\n")
+    add("| responder | initiator | episodes | read accuracy | mean commit lead (s) | deferred | save | "
+        "goal | miss | shooter fall | keeper down before outcome |\n|---|---|---|---|---|---|---|---|---|---|---|")
+    for key, row in r["responders"].items():
+        resp, init = key.split("/")
+        add(f"| {resp} | {init} | {row['episodes']} | {_c(row['read_accuracy'])} | "
+            f"{_f(row.get('mean_commit_lead_s'))} | {_c(row['deferred'])} | {_c(row['save'])} | {_c(row['goal'])} | {_c(row['miss'])} | "
+            f"{_c(row['fall'])} | {_c(row['keeper_fell'])} |")
+    add("\nPaper, Table I (reactive initiator): " + "; ".join(
+        f"{n} {v['episodes']} ep., read {v['read']}, save {v['save']} [{v['lo']}, {v['hi']}]"
+        for n, v in P["responders"].items()) + ".\n")
+    fe = r["feint"]
+    add("### Scripted feint: deferral vs following the early read\n")
+    add("| | paper | ours |\n|---|---|---|")
+    add(f"| deferral (D) save rate | {P['feint']['deferral']} | {_c(fe['deferral'])} |")
+    add(f"| following the early read (A) save rate | {P['feint']['follow_early_read']} | "
+        f"{_c(fe['follow_early_read'])} |")
+    add(f"| Fisher p (ours) | — | {_f(fe.get('fisher_p'))} |\n")
+    for s in r.get("sentences", []):
+        add(s + "\n")
+    add("![responders](figures/responders.png)\n")
+
+    # ---- checks
+    add("## Mechanism checks\n")
+    ch = r["checks"]
+    a, b, c = ch["a_readable_before_commitment"], ch["b_beta_lowers_coverage"], ch["c_estimator_vs_deferral"]
+    add("| check | result | evidence |\n|---|---|---|")
+    ev_a = (f"readable from lead {_f(a.get('readable_lead_s'))} s vs τ̂^c = {_f(a.get('tau_c_s'))} s"
+            + (f"; best bin above τ̂^c: lead {a['best_above_tau_c']['lead_s']:.2f} s, "
+               f"{_c(a['best_above_tau_c'])}" if a.get("best_above_tau_c") else ""))
+    add(f"| (a) final side readable (acc ≥ 0.8) at a lead > τ̂^c | **{a['status']}** | {ev_a} |")
+    ev_b = (f"P(lower at β {b['high_beta']:g}) = {b['prob_lower']:.3f}; {_c(b['low'])} → {_c(b['high'])}"
+            if b.get("prob_lower") is not None else b.get("why", ""))
+    add(f"| (b) higher β lowers deferral coverage | **{b['status']}** | {ev_b} |")
+    add(f"| (c) estimator replacement beats deferral | **{c['status']}** | {c.get('why', '')} |\n")
+
+    # ---- cost and gaps
+    cost = r["cost"]
+    add("## Cost\n")
+    add(f"This run: {run['wall_s']:.0f} s wall on {cost['cores']} core(s) ≈ "
+        f"{run['wall_s'] * cost['cores'] / 3600:.2f} core-hours. Estimated `--budget paper` (the paper's "
+        f"counts, same code, per-phase cost measured here): **{cost['total_core_hours']:.1f} core-hours**"
+        + (f" (phases not timed in this run: {', '.join(cost['not_timed'])})" if cost["not_timed"] else "")
+        + ".\n")
+    add("| phase | core-s per unit (here) | paper units | core-hours |\n|---|---|---|---|")
+    for name, ph in cost["phases"].items():
+        add(f"| {name} | {ph['core_s_per_unit']:.2f} | {ph['paper_units']:g} | {ph['core_hours']:.2f} |")
+    add("\n## Not built (issue 11)\n")
+    for item in r["not_built"]:
+        add(f"- {item}")
+    return "\n".join(L) + "\n"
+
+
+__all__ = [
+    "LEVEL", "LeadAccuracy", "NOT_BUILT", "PAPER", "READABLE", "accuracy_vs_lead", "check_beta",
+    "check_estimator_vs_deferral", "check_readable", "committed_before_contact", "core_hours", "count_json",
+    "deferral_coverage", "deferred", "feint_comparison", "outcome_rates", "prob_lower", "read_accuracy", "readable_lead",
+    "render_markdown", "responder_summary", "probe_summary", "beta_table", "mean_commit_lead", "differences",
+]

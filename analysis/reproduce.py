@@ -1,0 +1,375 @@
+"""The paper's Section IV on this system, end to end, with a side-by-side report.
+
+    python -m analysis.reproduce --budget tiny|small|paper --out DIR [--force] [--config FILE]
+        [--estimator DIR] [--workers N] [--backend serial|process|ray] [--ray-address ADDR] [key=value ...]
+
+A thin entry point: the rollouts run on the workers of the game layer (:class:`actors.probe.ProbePool`
+through :func:`analysis.dicmap.run_dicmap`, :class:`actors.matches.MatchWorker` on
+:class:`actors.workers.WorkerGroup`); the numbers, checks and ``report.md`` are the pure functions of
+:mod:`analysis.repro_report`; the figures are :mod:`analysis.repro_figures`. Steps:
+
+1. **estimator** — the frozen intent estimator named by ``--estimator`` (default ``env.estimator`` of the
+   config); if there is none, a base estimator is trained here on ``estimator_episodes`` nominal rollouts
+   (``DIR/estimator``) and the report says so;
+2. **continuation probe** — DIC-Map at β = 0.8 (Ĉ with Jeffreys intervals vs lead and separation, τ̂^c,
+   η-sensitivity, DIC-Map's readout, τ^d, M_G, Δ̂, interventional p1/p2/pC);
+3. **β timing** — DIC-Map's deferral rollouts at every other β (M_G, τ^d; Δ̂ with the β = 0.8 τ̂^c);
+4. **matches** — readability of the estimator vs lead (nominal initiator, deferring keeper); responders A and
+   D against the nominal and the scripted-feint initiator at β = 0.8; the fixed pair (nominal, D) at every β
+   for the deferral coverage;
+5. **report** — ``DIR/results.json`` (every number), ``DIR/report.md``, ``DIR/figures/*.png``.
+
+Budgets: ``tiny`` (plumbing, for the tests: about a minute), ``small`` (≤ 45 min on 2 cores), ``paper`` (the
+paper's counts, ≈ 1000 episodes per responder cell, on Ray: it needs a reachable cluster, or
+``--backend process``). A non-empty ``DIR`` is refused unless ``--force``; bad arguments are one line on
+stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from analysis import repro_report as rr
+from configs.loader import ConfigError, dump, load
+from configs.schema import RunConfig
+
+DEFAULT_CONFIG = "configs/default.yaml"
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much of everything one run plays."""
+
+    name: str
+    estimator_episodes: int
+    estimator_epochs: int
+    probe_nominal: int                   # DIC-Map nominal episodes at beta 0.8 (full probe)
+    beta_nominal: int                    # DIC-Map nominal episodes at every other beta (deferral timing)
+    readability_episodes: int
+    match_episodes: int                  # per (responder, initiator) cell at beta 0.8
+    replay_episodes: int                 # (nominal, D) per beta other than 0.8 (beta 0.8 reuses its cell)
+    betas: tuple[float, ...]
+    branch_leads: tuple[float, ...] | None   # None: the config's
+    defer_leads: tuple[float, ...] | None
+    beta_branch_leads: tuple[float, ...]
+    workers: int
+    backend: str
+    posterior_draws: int = 20000
+    readability_folds: int = 5
+
+
+BUDGETS: dict[str, Budget] = {
+    "tiny": Budget("tiny", 3, 3, 2, 2, 1, 1, 1, (0.8, 1.0), (0.3, 0.1), (0.0, -0.1), (0.3, 0.1), 1, "serial",
+                   posterior_draws=500, readability_folds=2),
+    "small": Budget("small", 120, 30, 30, 24, 30, 40, 40, (0.8, 0.9, 1.0), None, None, (0.6, 0.05), 2,
+                    "process"),
+    "paper": Budget("paper", 1000, 30, 200, 120, 200, 1000, 60, (0.8, 0.9, 1.0), None, None, (0.6, 0.05), 32,
+                    "ray"),
+}
+CELLS = (("A", "nominal"), ("A", "feint"), ("D", "nominal"), ("D", "feint"))
+
+
+class UsageError(Exception):
+    """Bad arguments: one line, exit 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one clear line, exit 2 (argparse prints usage too)
+        raise UsageError(message)
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    ap = _Parser(prog="python -m analysis.reproduce", description=__doc__.splitlines()[0])
+    ap.add_argument("--budget", required=True, choices=sorted(BUDGETS), help="how many episodes (module docstring)")
+    ap.add_argument("--out", required=True, help="output directory (must be empty or new, unless --force)")
+    ap.add_argument("--force", action="store_true", help="write into a non-empty DIR")
+    ap.add_argument("--config", default=DEFAULT_CONFIG, help=f"run config YAML (default {DEFAULT_CONFIG})")
+    ap.add_argument("--estimator", default=None, help="frozen estimator directory (default: env.estimator)")
+    ap.add_argument("--workers", type=int, default=None, help="worker count (default: the budget's)")
+    ap.add_argument("--backend", choices=("serial", "process", "ray"), default=None,
+                    help="worker backend (default: the budget's; paper: ray)")
+    ap.add_argument("--ray-address", default="auto", help="Ray cluster address for --backend ray (default auto)")
+    ap.add_argument("overrides", nargs="*", help="dotted.key=value config overrides")
+    ns = ap.parse_args(argv)
+    if ns.workers is not None and ns.workers < 1:
+        raise UsageError("--workers must be >= 1")
+    return ns
+
+
+def _status(text: str, t0: float) -> None:
+    print(f"[reproduce {time.perf_counter() - t0:7.1f}s] {text}", file=sys.stderr, flush=True)
+
+
+def _commit() -> str:
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + (" (with uncommitted changes)" if dirty else "")
+
+
+# ====================================================================================== the steps
+def _estimator(cfg: RunConfig, b: Budget, path: str, out: Path, t0: float) -> dict[str, Any]:
+    from learners.estimator import EstimatorLoadError, EstimatorModel
+
+    if path:
+        try:
+            model = EstimatorModel.load(path)
+            rep = model.report
+            return {"path": path, "trained_here": False, **({} if rep is None else vars(rep))}
+        except EstimatorLoadError as err:
+            _status(f"estimator {path!r} not usable ({err}); training a base estimator here", t0)
+    from actors.estimator_data import collect_estimator_data
+    from learners.estimator import train_estimator
+
+    start = time.perf_counter()
+    data = collect_estimator_data(cfg, cfg.seed, b.estimator_episodes, progress=lambda s: _status(s, t0))
+    lc = replace(cfg.learner, estimator_epochs=b.estimator_epochs)
+    model = train_estimator(data.histories, data.labels, lc, num_sides=cfg.env.pitch.num_regions,
+                            seed=cfg.seed, groups=data.groups)
+    where = out / "estimator"
+    model.save(where)
+    rep = model.report
+    return {"path": str(where), "trained_here": True, "episodes": b.estimator_episodes,
+            "wall_s": time.perf_counter() - start, **({} if rep is None else vars(rep))}
+
+
+def _dicmap_cfg(cfg: RunConfig, b: Budget, beta: float, nominal: int, leads: tuple[float, ...] | None,
+                workers: int, backend: str) -> RunConfig:
+    d = cfg.dicmap
+    d = replace(d, nominal_episodes=nominal, num_probe_workers=workers, probe_backend=backend,
+                posterior_draws=b.posterior_draws, readability_folds=b.readability_folds,
+                branch_leads_s=leads if leads is not None else d.branch_leads_s,
+                defer_leads_s=b.defer_leads if b.defer_leads is not None else d.defer_leads_s)
+    env = replace(cfg.env, launch=replace(cfg.env.launch, beta=float(beta)))
+    return replace(cfg, dicmap=d, env=env)
+
+
+def _run_dicmap(cfg: RunConfig, fig_dir: Path | None, t0: float) -> dict[str, Any]:
+    from analysis.dicmap import Status, report_json, run_dicmap
+
+    status = Status(cfg.logging.progress_every_s)
+    result = run_dicmap(cfg, status=status)
+    data = report_json(result)
+    if fig_dir is not None:
+        from analysis.dicmap_figures import write_figures
+
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        data["figures"] = [str(p.name) for p in write_figures(result, cfg.dicmap.eta, fig_dir)]
+    _status(f"DIC-Map at beta {cfg.env.launch.beta:g}: {data['run']['rollouts']} rollouts in "
+            f"{data['run']['wall_s']:.0f} s, status {data['status']}", t0)
+    return data
+
+
+def _match_jobs(b: Budget, seed: int) -> list:
+    from actors.matches import MatchJob
+
+    jobs: list[MatchJob] = []
+
+    def add(protocol: str, n: int, initiator: str, responder: str, beta: float) -> None:
+        base = 1_000_000 * (seed + 1) + 10_000 * len({j.protocol for j in jobs})
+        jobs.extend(MatchJob(protocol, i, base + i, initiator, responder, beta) for i in range(n))
+
+    add("readability", b.readability_episodes, "nominal", "defer", 0.8)
+    for resp, init in CELLS:
+        add(f"{resp}/{init}", b.match_episodes, init, resp, 0.8)
+    for beta in b.betas:
+        if abs(beta - 0.8) > 1e-9:
+            add(f"replay/{beta:g}", b.replay_episodes, "nominal", "D", beta)
+    return jobs
+
+
+def _run_matches(cfg: RunConfig, est_path: str, jobs: list, workers: int, backend: str, t0: float) -> list:
+    from actors.matches import MatchWorker
+    from actors.workers import WorkerGroup, WorkerSpec
+
+    size = max(1, min(4, math.ceil(len(jobs) / (3 * workers))))
+    batches = [jobs[i:i + size] for i in range(0, len(jobs), size)]
+    group = WorkerGroup(WorkerSpec(MatchWorker, (cfg.env, est_path)), workers, backend)
+    last = [0.0]
+
+    def progress(done: int, total: int) -> None:
+        now = time.perf_counter()
+        if done == total or now - last[0] >= cfg.logging.progress_every_s:
+            last[0] = now
+            _status(f"matches: {done}/{total} batches", t0)
+
+    try:
+        out = group.map("run_batch", batches, progress=progress)
+    finally:
+        group.close()
+    records = [r for batch in out for r in batch]
+    if len(records) != len(jobs):
+        raise RuntimeError(f"{len(jobs) - len(records)} matches were lost")
+    return records
+
+
+# ===================================================================================== assembling
+def _results(ns: argparse.Namespace, argv: Sequence[str], b: Budget, cfg: RunConfig, est: dict[str, Any],
+             probe: dict[str, Any], beta_maps: dict[float, dict[str, Any]], records: list,
+             phases: dict[str, dict[str, float]], workers: int, backend: str, wall_s: float) -> dict[str, Any]:
+    k = cfg.env.pitch.num_regions
+    by: dict[str, list] = {}
+    for r in records:
+        by.setdefault(r.protocol, []).append(r)
+    curve = rr.accuracy_vs_lead(by.get("readability", []), k)
+    tau_c = probe.get("t_c_lead_s", {}).get("value")
+    latency = cfg.env.timing.initiator_delay_s
+    probe_sum = rr.probe_summary(probe, curve)
+    replay = {0.8: by.get("D/nominal", [])}
+    for beta in b.betas:
+        if abs(beta - 0.8) > 1e-9:
+            replay[beta] = by.get(f"replay/{beta:g}", [])
+    beta_rows = rr.beta_table(b.betas, beta_maps, replay, tau_c, latency)
+    responders = {f"{resp}/{init}": rr.responder_summary(by.get(f"{resp}/{init}", []), k) for resp, init in CELLS}
+    for key, row in responders.items():
+        row["mean_commit_lead_s"] = rr.mean_commit_lead(by.get(key, []))
+    feint = rr.feint_comparison(by.get("D/feint", []), by.get("A/feint", []))
+    coverage_counts = [rr.deferral_coverage(replay[beta]) for beta in b.betas]
+    checks = {"a_readable_before_commitment": rr.check_readable(curve, tau_c),
+              "b_beta_lowers_coverage": rr.check_beta(b.betas, coverage_counts),
+              "c_estimator_vs_deferral": rr.check_estimator_vs_deferral(responders)}
+    paper = BUDGETS["paper"]
+    paper_units = {"estimator": paper.estimator_episodes, "probe": paper.probe_nominal,
+                   "beta_timing": paper.beta_nominal * (len(paper.betas) - 1),
+                   "matches": paper.readability_episodes + len(CELLS) * paper.match_episodes
+                   + paper.replay_episodes * (len(paper.betas) - 1)}
+    cmd = "python -m analysis.reproduce " + " ".join(shlex.quote(a) for a in argv)
+    results = {
+        "run": {"budget": b.name, "command": cmd, "commit": _commit(), "wall_s": wall_s, "workers": workers,
+                "backend": backend, "machine": f"{platform.node()} ({os.cpu_count()} CPUs)", "config": ns.config,
+                "seed": cfg.seed, "phases": phases},
+        "estimator": est, "probe": probe_sum,
+        "readability": {"bins": [{"lo": x.lo, "hi": x.hi, "lead_s": x.lead, "accuracy": rr.count_json(x.count)}
+                                 for x in curve], "readable_lead_s": rr.readable_lead(curve),
+                        "episodes": len(by.get("readability", []))},
+        "beta_replay": beta_rows, "responders": responders, "feint": feint, "checks": checks,
+        "cost": rr.core_hours(phases, paper_units, workers), "paper": rr.PAPER,
+        "not_built": list(rr.NOT_BUILT),
+        "dicmap": {f"{beta:g}": m for beta, m in sorted(beta_maps.items())},
+    }
+    results["sentences"] = rr.differences(results)
+    return results
+
+
+# ========================================================================================== main
+def _check_out(out: Path, force: bool) -> str | None:
+    if out.exists() and not out.is_dir():
+        return f"--out {out} exists and is not a directory"
+    if out.is_dir() and any(out.iterdir()) and not force:
+        return f"--out {out} is not empty; pass --force to write into it"
+    return None
+
+
+def _connect_ray(address: str) -> str | None:
+    try:
+        import ray
+    except ImportError:
+        return "--backend ray needs the ray package"
+    from actors.workers import ray_runtime_env
+
+    if ray.is_initialized():
+        return None
+    try:
+        ray.init(address=address, runtime_env=ray_runtime_env(), log_to_driver=False, configure_logging=False)
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        return (f"no Ray cluster reachable at {address!r} ({type(err).__name__}); start one "
+                "(configs/cluster/ray-cluster.yaml) or pass --backend process")
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry point (module docstring); returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    t0 = time.perf_counter()
+    try:
+        ns = _parse(argv)
+        cfg = load(RunConfig, ns.config, list(ns.overrides))
+    except UsageError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    b = BUDGETS[ns.budget]
+    workers, backend = ns.workers or b.workers, ns.backend or b.backend
+    out = Path(ns.out)
+    problem = _check_out(out, ns.force)
+    if problem is None and backend == "ray":
+        problem = _connect_ray(ns.ray_address)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    dump(cfg, out / "config.yaml")
+    phases: dict[str, dict[str, float]] = {}
+
+    def timed(name: str, units: float, fn, *args):
+        start = time.perf_counter()
+        value = fn(*args)
+        phases[name] = {"wall_s": time.perf_counter() - start, "units": float(units)}
+        return value
+
+    _status(f"budget {b.name}: {workers} {backend} worker(s)", t0)
+    est_path = ns.estimator if ns.estimator is not None else cfg.env.estimator
+    est = _estimator(cfg, b, est_path, out, t0)
+    if est.get("trained_here"):
+        phases["estimator"] = {"wall_s": est["wall_s"], "units": float(b.estimator_episodes)}
+    _status(f"estimator {est['path']} (validation accuracy {est.get('val_accuracy', float('nan')):.3f})", t0)
+    probe = timed("probe", b.probe_nominal, _run_dicmap,
+                  _dicmap_cfg(cfg, b, 0.8, b.probe_nominal, b.branch_leads, workers, backend),
+                  out / "figures" / "dicmap", t0)
+    beta_maps = {0.8: probe}
+    start = time.perf_counter()
+    for beta in b.betas:
+        if abs(beta - 0.8) > 1e-9:
+            beta_maps[beta] = _run_dicmap(_dicmap_cfg(cfg, b, beta, b.beta_nominal, b.beta_branch_leads, workers,
+                                                      backend), None, t0)
+    phases["beta_timing"] = {"wall_s": time.perf_counter() - start,
+                             "units": float(b.beta_nominal * (len(b.betas) - 1))}
+    jobs = _match_jobs(b, cfg.seed)
+    _status(f"matches: {len(jobs)} episodes", t0)
+    records = timed("matches", len(jobs), _run_matches, cfg, est["path"], jobs, workers, backend, t0)
+    results = _results(ns, argv, b, cfg, est, probe, beta_maps, records, phases, workers, backend,
+                       time.perf_counter() - t0)
+    from analysis.repro_figures import write_figures
+
+    results["figures"] = [str(p.relative_to(out)) for p in write_figures(results, out / "figures")]
+    (out / "results.json").write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
+    (out / "matches.jsonl").write_text("".join(json.dumps(_record_json(r)) + "\n" for r in records))
+    (out / "report.md").write_text(rr.render_markdown(results))
+    _status(f"wrote {out / 'report.md'}, {out / 'results.json'} and {len(results['figures'])} figures", t0)
+    for name, c in results["checks"].items():
+        print(f"{name}: {c['status']}")
+    return 0
+
+
+def _json_default(v: Any) -> Any:
+    if hasattr(v, "item"):
+        return v.item()
+    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
+
+
+def _record_json(r: Any) -> dict[str, Any]:
+    d = {k: getattr(r, k) for k in r.__dataclass_fields__}
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
