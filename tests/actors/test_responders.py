@@ -1,0 +1,53 @@
+"""Scripted responders A/D read only their observation frame: confidence, a visible deadline, the ball."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from actors.env import RESP_FRAME_BASE_DIM
+from actors.responders import SPECS, Responder, ResponderSpec, ball_side
+
+CENTERS = (-0.85, 0.85)
+
+
+def frame(y_hat=(0.5, 0.5), pelvis=(-1.0, 0.0), ball_v=(0.0, 0.0, 0.0), ball_p=(0.0, 0.0, 0.11)) -> np.ndarray:
+    f = np.zeros(RESP_FRAME_BASE_DIM + 2)
+    f[1:4], f[4:7] = ball_p, ball_v
+    f[7:10] = (*pelvis, 0.7)
+    f[RESP_FRAME_BASE_DIM:] = y_hat
+    return f
+
+
+def test_a_commits_once_confident_and_then_holds_its_read() -> None:
+    a = Responder(SPECS["A"], CENTERS, 7.5)
+    assert a.decide(frame((0.6, 0.4)), 0.1).mode == "defer"
+    cmd = a.decide(frame((0.1, 0.9)), 0.2)
+    assert (cmd.mode, cmd.target_y, a.read, a.how, a.t_commit) == ("cover", 0.85, 1, "confidence", 0.2)
+    assert a.decide(frame((1.0, 0.0)), 0.3).target_y == 0.85          # one commitment per episode
+    a.begin()
+    assert a.read == -1 and a.how == ""
+
+
+def test_d_ignores_confidence_and_waits_for_the_pelvis_deadline() -> None:
+    d = Responder(SPECS["D"], CENTERS, 7.5)
+    assert d.decide(frame((0.0, 1.0), pelvis=(-0.5, 0.0)), 1.0).mode == "defer"
+    cmd = d.decide(frame((0.9, 0.1), pelvis=(-0.2, 0.05)), 1.1)
+    assert (cmd.target_y, d.how) == (-0.85, "deadline")
+
+
+def test_ball_flight_read_extrapolates_to_the_goal_plane() -> None:
+    f = frame(ball_p=(1.0, 0.1, 0.2), ball_v=(8.0, 1.0, 0.5))      # y at x = 7.5: 0.1 + 6.5/8 = 0.91
+    assert ball_side(f, CENTERS, 7.5) == 1
+    r = Responder(ResponderSpec("late", np.inf, "ball"), CENTERS, 7.5)
+    assert r.decide(frame((0.9, 0.1)), 0.1).mode == "defer"
+    assert r.decide(f, 0.2).target_y == 0.85 and r.how == "flight"
+    never = Responder(SPECS["defer"], CENTERS, 7.5)
+    assert never.decide(f, 0.2).mode == "defer" and never.read == -1
+
+
+def test_bad_specs_are_refused() -> None:
+    with pytest.raises(ValueError):
+        ResponderSpec("x", 0.8, "guess")
+    with pytest.raises(ValueError):
+        ResponderSpec("x", 0.8, "ball", deadline_m=-1)

@@ -1,0 +1,51 @@
+"""``python -m analysis.reproduce``: argument errors, the output-directory guard, and one tiny run end to end."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from analysis import reproduce
+
+
+@pytest.mark.parametrize("argv", [
+    ["--budget", "huge", "--out", "X"],
+    ["--out", "X"],
+    ["--budget", "tiny", "--out", "X", "--workers", "0"],
+    ["--budget", "tiny", "--out", "X", "env.launch.beta=-1"],
+])
+def test_bad_arguments_are_one_line_and_exit_2(argv, tmp_path, capsys) -> None:
+    argv = [str(tmp_path / a) if a == "X" else a for a in argv]
+    assert reproduce.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and len(err.splitlines()) == 1
+    assert not (tmp_path / "X").exists()
+
+
+def test_a_non_empty_out_is_refused_without_force(tmp_path, capsys) -> None:
+    (tmp_path / "keep.txt").write_text("x")
+    assert reproduce.main(["--budget", "tiny", "--out", str(tmp_path)]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
+
+
+@pytest.mark.slow
+def test_tiny_budget_end_to_end(tmp_path, capsys) -> None:
+    out = tmp_path / "rep"
+    code = reproduce.main(["--budget", "tiny", "--out", str(out), "--estimator", str(tmp_path / "no-estimator"),
+                           "logging.progress_every_s=60"])
+    assert code == 0
+    r = json.loads((out / "results.json").read_text())
+    assert r["estimator"]["trained_here"] is True and (out / "estimator" / "estimator.json").is_file()
+    assert r["run"]["budget"] == "tiny" and r["beta_replay"]["betas"] == [0.8, 1.0]
+    assert set(r["responders"]) == {"A/nominal", "A/feint", "D/nominal", "D/feint"}
+    assert all(row["episodes"] == 1 for row in r["responders"].values())
+    assert r["checks"]["c_estimator_vs_deferral"]["status"] == "not measured"
+    assert {c["status"] for c in r["checks"].values()} <= {"pass", "fail", "not measured"}
+    md = (out / "report.md").read_text()
+    assert "## Mechanism checks" in md and r["run"]["commit"] in md
+    for fig in r["figures"]:
+        assert (out / fig).is_file() and Path(fig).suffix == ".png"
+    assert len((out / "matches.jsonl").read_text().splitlines()) == 6   # readability + 4 cells + 1 replay
