@@ -4,16 +4,21 @@ A :class:`MatchWorker` owns one :class:`~actors.env.PenaltyEnv` per β (built la
 intent estimator, and plays :class:`MatchJob` episodes:
 
 - the initiator is :class:`actors.scripted.ScriptedInitiator` (``nominal``: one aim for the episode;
-  ``feint``: one late switch to the other region). A feint's switch is placed ``feint_lead_s`` before the
-  contact time of a nominal pre-pass of the *same* seed and aim (same start, same run-up), so every feint
-  switches at the intended lead of its own episode;
-- the responder is :class:`actors.responders.Responder` with the job's spec.
+  ``feint``: one late switch to the other region) or :class:`actors.scripted.ReactiveInitiator`
+  (``reactive``: revises away from the keeper's observed early motion). A feint's switch is placed
+  ``feint_lead_s`` before the contact time of a nominal pre-pass of the *same* seed and aim (same start, same
+  run-up), so every feint switches at the intended lead of its own episode;
+- the responder is :class:`actors.responders.Responder` with the job's spec, reading the ŷ of the job's
+  estimator (``base``, or another name the worker was given, e.g. the DAgger estimator of responder F).
+
+With ``keep_histories`` the record also carries the responder's observation histories (base columns, no ŷ)
+at every decision before contact, the samples of a DAgger round.
 
 It returns a :class:`MatchRecord`: the physics-scored outcome and side ``Y``, the responder's read and when it
 was made, and the estimator's read at every decision before contact (for readability vs lead). The worker
 runs in-process or remotely through :class:`actors.workers.WorkerGroup` (``serial``, ``process``, ``ray``)::
 
-    group = WorkerGroup(WorkerSpec(MatchWorker, (env_cfg, estimator_dir)), 2, "process")
+    group = WorkerGroup(WorkerSpec(MatchWorker, (env_cfg, {"base": base_dir, "dagger": dagger_dir})), 2, "process")
     records = group.map("run_batch", [jobs[0:8], jobs[8:16]])    # lists of MatchRecord, in order
 """
 
@@ -25,9 +30,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from actors.env import PenaltyEnv
+from actors.env import RESP_FRAME_BASE_DIM, PenaltyEnv
 from actors.responders import SPECS, Responder
-from actors.scripted import FEINT_LEAD_S, ScriptedInitiator, feint_decision
+from actors.scripted import FEINT_LEAD_S, ReactiveInitiator, ScriptedInitiator, feint_decision
 from configs.schema import EnvConfig
 from swbc.core import ShooterCommand
 
@@ -44,9 +49,11 @@ class MatchJob:
     responder: str
     beta: float
     feint_lead_s: float = FEINT_LEAD_S
+    estimator: str = "base"
+    keep_histories: bool = False
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MatchRecord:
     """What one match measured. Times are env seconds (NaN when absent); ``read`` is the responder's committed
     region (-1: it never committed); ``read_how``: what triggered the read (``confidence``, ``deadline``,
@@ -73,6 +80,9 @@ class MatchRecord:
     switch_lead_s: float
     estimator_reads: tuple[tuple[float, int, float], ...]
     wall_s: float
+    estimator: str = "base"
+    revisions: int = 0
+    histories: np.ndarray | None = None
 
     @property
     def committed_before_contact(self) -> bool:
@@ -83,21 +93,27 @@ class MatchRecord:
 class MatchWorker:
     """Plays :class:`MatchJob` episodes (module docstring)."""
 
-    def __init__(self, env_cfg: EnvConfig, estimator_dir: str) -> None:
+    def __init__(self, env_cfg: EnvConfig, estimators: str | dict[str, str]) -> None:
         from learners.estimator import EstimatorModel
 
-        self.env_cfg = replace(env_cfg, estimator=str(estimator_dir))
-        self.model = EstimatorModel.load(estimator_dir)
-        self._envs: dict[float, PenaltyEnv] = {}
+        if isinstance(estimators, str):
+            estimators = {"base": estimators}
+        self.env_cfg = env_cfg
+        self.dirs = dict(estimators)
+        self.models = {name: EstimatorModel.load(d) for name, d in self.dirs.items()}
+        self._envs: dict[tuple[float, str], PenaltyEnv] = {}
         self.k = env_cfg.pitch.num_regions
         self.centers = tuple(float(c) for c in env_cfg.pitch.region_centers)
 
-    def env(self, beta: float) -> PenaltyEnv:
-        """The env at launch scale ``beta`` (built once per β)."""
-        key = float(beta)
+    def env(self, beta: float, estimator: str = "base") -> PenaltyEnv:
+        """The env at launch scale ``beta`` carrying estimator ``estimator`` (built once per pair)."""
+        key = (float(beta), estimator)
+        if estimator not in self.models:
+            raise ValueError(f"unknown estimator {estimator!r}; this worker has {sorted(self.models)}")
         if key not in self._envs:
-            cfg = replace(self.env_cfg, launch=replace(self.env_cfg.launch, beta=key))
-            self._envs[key] = PenaltyEnv(cfg, estimator=self.model)
+            cfg = replace(self.env_cfg, launch=replace(self.env_cfg.launch, beta=key[0]),
+                          estimator=self.dirs[estimator])
+            self._envs[key] = PenaltyEnv(cfg, estimator=self.models[estimator])
         return self._envs[key]
 
     def ready(self) -> bool:
@@ -112,33 +128,45 @@ class MatchWorker:
         t0 = time.perf_counter()
         if job.responder not in SPECS:
             raise ValueError(f"unknown responder {job.responder!r}; choose one of {sorted(SPECS)}")
-        env = self.env(job.beta)
+        env = self.env(job.beta, job.estimator)
         region = int(np.random.default_rng([job.seed, 1]).integers(self.k))
         switch_lead = math.nan
-        initiator = ScriptedInitiator("nominal", self.k)
-        if job.initiator == "feint":
+        initiator: ScriptedInitiator | ReactiveInitiator = ScriptedInitiator("nominal", self.k)
+        if job.initiator == "reactive":
+            initiator = ReactiveInitiator(self.k, self.centers)
+        elif job.initiator == "feint":
             t_nominal = self._contact_time(env, job.seed, region)
             hz = env.cfg.timing.decision_hz
             switch = feint_decision(t_nominal, hz, job.feint_lead_s)
             switch_lead = t_nominal - switch / hz
             initiator = ScriptedInitiator("feint", self.k, switch_decision=switch)
         elif job.initiator != "nominal":
-            raise ValueError(f"unknown initiator {job.initiator!r}; choose nominal or feint")
-        initiator.region, initiator.decision = region, 0
+            raise ValueError(f"unknown initiator {job.initiator!r}; choose nominal, feint or reactive")
+        initiator.region = region
+        if isinstance(initiator, ScriptedInitiator):
+            initiator.decision = 0
         responder = Responder(SPECS[job.responder], self.centers, env.cfg.pitch.goal_distance)
         obs, _ = env.reset(seed=job.seed)
+        hist: list[np.ndarray] = []
         while env.agents:
+            if job.keep_histories:
+                hist.append(np.array(obs["responder"][:, :RESP_FRAME_BASE_DIM], np.float32))
             aim = int(initiator.act(obs["initiator"][None], np.random.default_rng(0))[0][0])
             keeper = responder.decide(obs["responder"][-1], float(env.data.time))
             obs, *_ = env.step_commands(ShooterCommand(self.centers[aim]), keeper)
         res = env.result()
+        histories = None
+        if job.keep_histories:
+            pre = [h for h, rec in zip(hist, env.state.log, strict=False) if rec.t < res.t_contact]
+            histories = np.stack(pre) if pre else np.zeros((0, *hist[0].shape), np.float32)
         reads = tuple((float(res.t_contact - rec.t), int(np.argmax(rec.y_hat)), float(np.max(rec.y_hat)))
                       for rec in env.state.log
                       if rec.y_hat is not None and math.isfinite(res.t_contact) and rec.t < res.t_contact)
         return MatchRecord(job.protocol, job.index, job.seed, job.initiator, job.responder, float(job.beta),
                            region, res.outcome, int(res.side), float(res.crossing_y), float(res.t_contact),
                            float(res.t_cross), bool(res.keeper_fell), responder.read, responder.how,
-                           responder.t_commit, switch_lead, reads, time.perf_counter() - t0)
+                           responder.t_commit, switch_lead, reads, time.perf_counter() - t0, job.estimator,
+                           int(res.switches), histories)
 
     def _contact_time(self, env: PenaltyEnv, seed: int, region: int) -> float:
         """First-contact time of the nominal episode of ``seed`` aiming at ``region`` (keeper deferring)."""
@@ -149,4 +177,20 @@ class MatchWorker:
         return float(env.state.t_contact)
 
 
-__all__ = ["MatchJob", "MatchRecord", "MatchWorker"]
+
+
+def dagger_data(records: list[MatchRecord], k: int):
+    """Aggregate the kept histories of ``records`` that end in an aim region into estimator training data
+    (labels: the realised final side; groups: one per record), or None with fewer than two such records."""
+    from learners.estimator import EstimatorData
+
+    rows = [r for r in records if r.histories is not None and len(r.histories) and 0 <= r.side < k]
+    if len(rows) < 2:
+        return None
+    h = np.concatenate([r.histories for r in rows])
+    y = np.concatenate([np.full(len(r.histories), r.side, np.int64) for r in rows])
+    g = np.concatenate([np.full(len(r.histories), i, np.int64) for i, r in enumerate(rows)])
+    return EstimatorData(h, y, g)
+
+
+__all__ = ["MatchJob", "MatchRecord", "MatchWorker", "dagger_data"]

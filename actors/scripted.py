@@ -53,6 +53,46 @@ class ScriptedInitiator(GamePolicy):
         return np.array([region], np.int64), np.zeros(1, np.float32), np.zeros(1, np.float32)
 
 
+#: Initiator-frame columns (actors.env._append_frames): keeper lateral offset from the goal centre, can-act flag.
+_KEEPER_Y = 16
+_CAN_ACT = 20
+#: Keeper lateral displacement (m) that the reactive initiator reads as the keeper's early motion.
+REACT_M = 0.1
+
+
+class ReactiveInitiator(GamePolicy):
+    """The reactive initiator of the paper's responder protocol: it aims at a region drawn per episode and,
+    while its body can still act (the frame's can-act flag), revises away from the keeper's observed early
+    motion — when its (delayed, ``ℓ``) observation shows the keeper displaced by at least ``react_m``
+    toward the aimed region, it aims at the region farthest from the keeper. Whether the revision still moves
+    the ball is up to the body (the env drops commands once the shooter is committed)."""
+
+    def __init__(self, num_regions: int, centers: Sequence[float], react_m: float = REACT_M) -> None:
+        if len(centers) != num_regions:
+            raise ValueError(f"{num_regions} regions need {num_regions} centres, got {len(centers)}")
+        self.k, self.centers, self.react_m = int(num_regions), np.asarray(centers, float), float(react_m)
+        self.region = 0
+        self.revisions = 0
+
+    def begin_episode(self, rng: np.random.Generator) -> None:
+        self.region = int(rng.integers(self.k))
+        self.revisions = 0
+
+    def act(self, obs_history: np.ndarray, rng: np.random.Generator | Sequence[np.random.Generator]
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if len(obs_history) != 1:
+            raise ValueError(f"a scripted initiator plays one episode at a time, got a batch of {len(obs_history)}")
+        frame = np.asarray(obs_history[0][-1], float)
+        ky = float(frame[_KEEPER_Y])
+        toward = abs(ky) >= self.react_m and np.sign(ky) == np.sign(self.centers[self.region])
+        if frame[_CAN_ACT] > 0.5 and toward:
+            away = int(np.argmax(np.abs(self.centers - ky)))
+            if away != self.region:
+                self.region = away
+                self.revisions += 1
+        return np.array([self.region], np.int64), np.zeros(1, np.float32), np.zeros(1, np.float32)
+
+
 def feint_decision(t_contact: float, decision_hz: float, lead_s: float = FEINT_LEAD_S) -> int:
     """The decision index nearest ``lead_s`` before the contact time ``t_contact`` (at least 1)."""
     if not math.isfinite(t_contact):
@@ -60,4 +100,4 @@ def feint_decision(t_contact: float, decision_hz: float, lead_s: float = FEINT_L
     return max(1, int(round((t_contact - lead_s) * decision_hz)))
 
 
-__all__ = ["FEINT_LEAD_S", "SCRIPTED", "ScriptedInitiator", "feint_decision"]
+__all__ = ["FEINT_LEAD_S", "REACT_M", "SCRIPTED", "ReactiveInitiator", "ScriptedInitiator", "feint_decision"]

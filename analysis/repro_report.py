@@ -36,11 +36,9 @@ PAPER: dict[str, Any] = {
 }
 
 NOT_BUILT = (
-    "responder E (deferral + decoy) and F (DAgger estimator), and the DAgger estimator itself",
-    "the reactive initiator (revises away from the keeper's observed early motion); the responder table uses "
-    "the nominal and the scripted-feint initiator instead",
-    "class-conditional Q, g_y and Fisher's test on the responder protocol (DIC-Map's own channel step is "
-    "reported), cumulative save rate, terminal keeper position vs crossing point",
+    "responder E (deferral + decoy), and learned league responders/initiators under the same protocols",
+    "class-conditional Q, g_y and Fisher's test on the responder protocol (DIC-Map's own channel step is in "
+    "results.json), cumulative save rate, terminal keeper position vs crossing point",
     "league runs v1/v2, Table II and the four posterior panels from league traces",
     "the Policy-F state recording (read-lock vs side-fixed time, lateral prediction error)",
     "keyframe strips of a late revision and of an anticipatory save",
@@ -95,49 +93,58 @@ def deferral_coverage(matches: Sequence[Any]) -> Count | None:
 
 
 def responder_summary(matches: Sequence[Any], k: int) -> dict[str, Any]:
-    """One row of the responder table: episodes, read accuracy, deferral share, outcome rates."""
+    """One row of the responder table: episodes, read accuracy, deferral share, outcome rates, revisions."""
     n = len(matches)
+    revisions = [getattr(m, "revisions", 0) for m in matches]
     with_contact = [m for m in matches if math.isfinite(m.t_contact)]
     return {"episodes": n, "read_accuracy": count_json(read_accuracy(matches, k)),
             "deferred": count_json(_count(sum(deferred(m) for m in with_contact), len(with_contact))),
             "uncommitted_at_contact": count_json(_count(sum(not committed_before_contact(m) for m in with_contact),
                                                         len(with_contact))),
-            "deferral_coverage": count_json(deferral_coverage(matches)), **outcome_rates(matches)}
+            "deferral_coverage": count_json(deferral_coverage(matches)),
+            "revisions_per_episode": float(np.mean(revisions)) if n else None, **outcome_rates(matches)}
 
 
 # ======================================================================================= readability
 @dataclass(frozen=True)
 class LeadAccuracy:
-    """Estimator accuracy at decisions whose lead falls in ``[lo, hi)`` (mean realised lead ``lead``)."""
+    """Estimator accuracy at decisions whose lead falls in ``[lo, hi)`` (mean realised lead ``lead``, mean
+    confidence ``max ŷ`` in ``confidence``)."""
 
     lo: float
     hi: float
     lead: float
     count: Count
+    confidence: float = math.nan
 
 
-def accuracy_vs_lead(matches: Iterable[Any], k: int, bin_s: float = 0.1, max_lead_s: float = 1.5
-                     ) -> list[LeadAccuracy]:
-    """Accuracy of the estimator's ``argmax ŷ`` against the final side, binned by lead before contact
-    (ascending lead; only matches ending in an aim region; bins without reads are left out)."""
-    if bin_s <= 0 or max_lead_s <= 0:
-        raise ValueError("bin_s and max_lead_s must be > 0")
-    edges = np.arange(0.0, max_lead_s + 1e-9, bin_s)
-    hits = np.zeros(len(edges), int)
-    total = np.zeros(len(edges), int)
-    lead_sum = np.zeros(len(edges))
+#: Lead-bin edges (s): every decision period up to 1 s before contact, then half seconds over the run-up.
+LEAD_EDGES = tuple(round(0.1 * i, 1) for i in range(10)) + tuple(1.0 + 0.5 * i for i in range(10))
+
+
+def accuracy_vs_lead(matches: Iterable[Any], k: int, edges: Sequence[float] = LEAD_EDGES) -> list[LeadAccuracy]:
+    """Accuracy of the estimator's ``argmax ŷ`` against the final side, binned by lead before contact into
+    ``[edges[i], edges[i+1])`` (ascending; only matches ending in an aim region; empty bins left out)."""
+    e = np.asarray(edges, float)
+    if e.ndim != 1 or len(e) < 2 or np.any(np.diff(e) <= 0) or e[0] < 0:
+        raise ValueError("edges must be ascending, non-negative and at least two")
+    n = len(e) - 1
+    hits, total = np.zeros(n, int), np.zeros(n, int)
+    lead_sum, conf_sum = np.zeros(n), np.zeros(n)
     for m in matches:
         if not 0 <= m.side < k:
             continue
-        for lead, pred, _conf in m.estimator_reads:
-            if not 0 <= lead < edges[-1] + bin_s:
+        for lead, pred, conf in m.estimator_reads:
+            i = int(np.searchsorted(e, lead, side="right")) - 1
+            if not 0 <= i < n:
                 continue
-            i = int(lead // bin_s)
             hits[i] += int(pred == m.side)
             total[i] += 1
             lead_sum[i] += lead
-    return [LeadAccuracy(float(edges[i]), float(edges[i] + bin_s), float(lead_sum[i] / total[i]),
-                         Count(int(hits[i]), int(total[i]))) for i in range(len(edges)) if total[i] > 0]
+            conf_sum[i] += conf
+    return [LeadAccuracy(float(e[i]), float(e[i + 1]), float(lead_sum[i] / total[i]),
+                         Count(int(hits[i]), int(total[i])), float(conf_sum[i] / total[i]))
+            for i in range(n) if total[i] > 0]
 
 
 def readable_lead(curve: Sequence[LeadAccuracy], level: float = READABLE) -> float | None:
@@ -190,12 +197,33 @@ def check_beta(betas: Sequence[float], coverage: Sequence[Count | None]) -> dict
             "criterion": f"posterior P(p_C at beta {b_hi:g} < p_C at beta {b_lo:g}) >= {BETA_CHECK_PROB}"}
 
 
-def check_estimator_vs_deferral(rows: dict[str, Any]) -> dict[str, Any]:
-    """(c) Replacing the estimator raises the save rate more than deferral does: needs responder F."""
-    if "F" not in rows:
+def _rate(row: dict[str, Any] | None, key: str) -> Count | None:
+    c = None if row is None else row.get(key)
+    return None if c is None else Count(int(c["k"]), int(c["n"]))
+
+
+def check_estimator_vs_deferral(rows: dict[str, Any], comparable: float = 0.15) -> dict[str, Any]:
+    """(c) Against the reactive initiator, replacing the estimator (A → F) raises the save rate more than
+    deferral (A → D) does for a comparable gain in read accuracy: both read gains positive and within
+    ``comparable`` of each other, and P(save_F > save_D) >= 0.95 under independent Jeffreys posteriors."""
+    a, d, f = (rows.get(f"{x}/reactive") for x in "ADF")
+    if f is None or a is None or d is None:
         return {"passed": None, "status": "not measured",
-                "why": "responder F (DAgger estimator) is not built in this reproduction"}
-    raise NotImplementedError("responder F")
+                "why": "responder F (DAgger estimator) or the reactive-initiator cells were not played"}
+    reads = [_rate(x, "read_accuracy") for x in (a, d, f)]
+    saves = [_rate(x, "save") for x in (a, d, f)]
+    if any(c is None for c in reads + saves):
+        return {"passed": None, "status": "not measured", "why": "a reactive cell has no episodes in a region"}
+    gain_d, gain_f = reads[1].rate - reads[0].rate, reads[2].rate - reads[0].rate
+    p = prob_lower(saves[2], saves[1])       # P(save_D < save_F)
+    comp = gain_d > 0 and gain_f > 0 and abs(gain_d - gain_f) <= comparable
+    passed = comp and p >= BETA_CHECK_PROB
+    return {"passed": bool(passed), "status": "pass" if passed else "fail",
+            "read_gain_deferral": gain_d, "read_gain_estimator": gain_f,
+            "save_gain_deferral": saves[1].rate - saves[0].rate, "save_gain_estimator": saves[2].rate - saves[0].rate,
+            "prob_save_F_gt_D": p, "comparable_read_gains": bool(comp),
+            "criterion": f"both read gains > 0 and within {comparable} of each other, and "
+                         f"P(save_F > save_D) >= {BETA_CHECK_PROB}"}
 
 
 def feint_comparison(deferral: Sequence[Any], follow: Sequence[Any]) -> dict[str, Any]:
@@ -319,14 +347,20 @@ def differences(r: dict[str, Any]) -> list[str]:
         out.append(f"**M_G:** ours {mg[0]:.3f} → {mg[-1]:.3f} s (paper 0.130 → 0.005 s): M_G = t_flight − "
                    "t_cover depends on our Go2 skill's fastest cover, which is not the paper's keeper.")
     ra = r["responders"]
-    if "A/nominal" in ra and ra["A/nominal"]["read_accuracy"] is not None:
+    cells = {x: ra.get(f"{x}/reactive") for x in "ADF"}
+    if all(c is not None and c["read_accuracy"] is not None and c["save"] is not None for c in cells.values()):
+        txt = "; ".join(f"{x} read {c['read_accuracy']['value']:.3f}, save {c['save']['value']:.3f}"
+                        for x, c in cells.items())
+        pa = PAPER["responders"]
         out.append(
-            f"**Read accuracy:** against the nominal initiator A reads {ra['A/nominal']['read_accuracy']['value']:.3f}"
-            " and D " + (f"{ra['D/nominal']['read_accuracy']['value']:.3f}" if ra.get("D/nominal", {}).get(
-                "read_accuracy") else "—")
-            + " (paper, reactive initiator: A 0.367, D 0.732). The paper's low A accuracy comes from an "
-            "initiator that revises away from the keeper's early motion; we have no reactive initiator, so the "
-            "numbers are not comparable and Table I is not reproduced.")
+            f"**Reactive protocol (Table I):** ours {txt} (paper: " + "; ".join(
+                f"{x} read {pa[x]['read']}, save {pa[x]['save']}" for x in "ADF") + "). Our responders are "
+            "scripted over a model-based keeper and our reactive initiator is a scripted rule, not the paper's "
+            "learned policies, so the levels are not expected to match; the mechanism check (c) below compares "
+            "the direction.")
+    elif cells["F"] is None:
+        out.append("**Table I:** responder F was not played (the DAgger estimator could not be trained), so the "
+                   "estimator-vs-deferral comparison is not measured.")
     return out
 
 
@@ -411,9 +445,10 @@ def render_markdown(r: dict[str, Any]) -> str:
     add("![capability vs lead](figures/dicmap/capability_vs_lead.png)\n")
     add("![capability vs separation](figures/dicmap/capability_vs_separation.png)\n")
     add("### Readability vs lead (frozen estimator, nominal initiator, deferring keeper)\n")
-    add("| lead bin (s) | mean lead | accuracy |\n|---|---|---|")
+    add("| lead bin (s) | mean lead | accuracy | mean confidence max ŷ |\n|---|---|---|---|")
     for b in r["readability"]["bins"]:
-        add(f"| [{b['lo']:.1f}, {b['hi']:.1f}) | {b['lead_s']:.3f} | {_c(b['accuracy'])} |")
+        add(f"| [{b['lo']:.1f}, {b['hi']:.1f}) | {b['lead_s']:.3f} | {_c(b['accuracy'])} | "
+            f"{_f(b.get('confidence'))} |")
     add(f"\nReadable (accuracy ≥ {READABLE} up to contact) from lead {_f(r['readability']['readable_lead_s'])} s.\n")
     add("![readability](figures/readability.png)\n")
 
@@ -445,8 +480,8 @@ def render_markdown(r: dict[str, Any]) -> str:
         "the confidence and waits for a deadline it can see — the shooter's pelvis within 0.24 m of the ball, "
         "0.15–0.25 s before a nominal contact — and then covers its estimator's argmax (the ball's flight, if "
         "seen first). *Deferred* = did not commit on confidence. Initiators: `nominal` (one aim) and `feint` "
-        "(one switch to the other region 0.45 s before its own nominal contact, a pre-pass of the same seed). "
-        "The paper's Table I plays a *reactive* initiator (not built here), so its rows are for reference only. "
+        "(one switch to the other region 0.45 s before its own nominal contact, a pre-pass of the same seed) and "
+        "`reactive` (next section). "
         "A keeper dive ends on the ground, so 'keeper down' counts dives, not failures.\n")
     add("| responder | initiator | episodes | read accuracy | mean commit lead (s) | deferred | save | "
         "goal | miss | shooter fall | keeper down before outcome |\n|---|---|---|---|---|---|---|---|---|---|---|")
@@ -455,9 +490,29 @@ def render_markdown(r: dict[str, Any]) -> str:
         add(f"| {resp} | {init} | {row['episodes']} | {_c(row['read_accuracy'])} | "
             f"{_f(row.get('mean_commit_lead_s'))} | {_c(row['deferred'])} | {_c(row['save'])} | {_c(row['goal'])} | {_c(row['miss'])} | "
             f"{_c(row['fall'])} | {_c(row['keeper_fell'])} |")
-    add("\nPaper, Table I (reactive initiator): " + "; ".join(
-        f"{n} {v['episodes']} ep., read {v['read']}, save {v['save']} [{v['lo']}, {v['hi']}]"
-        for n, v in P["responders"].items()) + ".\n")
+    add("")
+    add("### Reactive-initiator protocol (Table I)\n")
+    add("The reactive initiator aims at a region drawn per episode and, while its body can still act, revises to "
+        "the far region when its delayed observation shows the keeper displaced ≥ 0.1 m toward its aim. F is "
+        "A's protocol with the DAgger estimator.\n")
+    add("| responder | paper episodes | paper read | paper save [95 % CI] | our episodes | our read | our save | "
+        "our revisions/episode |\n|---|---|---|---|---|---|---|---|")
+    for name in ("A", "D", "E", "F"):
+        pp = P["responders"][name]
+        row = r["responders"].get(f"{name}/reactive")
+        ours = ("not built | — | — | —" if row is None else
+                f"{row['episodes']} | {_c(row['read_accuracy'])} | {_c(row['save'])} | "
+                f"{_f(row.get('revisions_per_episode'), 2)}")
+        add(f"| {name} | {pp['episodes']} | {pp['read']} | {pp['save']} [{pp['lo']}, {pp['hi']}] | {ours} |")
+    add("")
+    dg = r.get("dagger") or {}
+    if dg.get("rounds"):
+        add("DAgger estimator of F: " + "; ".join(
+            f"round {x['round']}: {x['samples']} histories from {x['episodes']} episodes, validation accuracy "
+            f"{_f(x['val_accuracy'])}" for x in dg["rounds"]) + " (round 1 plays the reactive initiator against "
+            "A, later rounds against F; each round retrains on the readability histories plus every round).\n")
+    elif dg:
+        add(f"DAgger estimator: not trained ({dg.get('why', '')}).\n")
     fe = r["feint"]
     add("### Scripted feint: deferral vs following the early read\n")
     add("| | paper | ours |\n|---|---|---|")
@@ -481,7 +536,13 @@ def render_markdown(r: dict[str, Any]) -> str:
     ev_b = (f"P(lower at β {b['high_beta']:g}) = {b['prob_lower']:.3f}; {_c(b['low'])} → {_c(b['high'])}"
             if b.get("prob_lower") is not None else b.get("why", ""))
     add(f"| (b) higher β lowers deferral coverage | **{b['status']}** | {ev_b} |")
-    add(f"| (c) estimator replacement beats deferral | **{c['status']}** | {c.get('why', '')} |\n")
+    ev_c = c.get("why", "")
+    if c.get("prob_save_F_gt_D") is not None:
+        ev_c = (f"read gain A→D {c['read_gain_deferral']:+.3f}, A→F {c['read_gain_estimator']:+.3f} "
+                f"(comparable: {'yes' if c['comparable_read_gains'] else 'no'}); save gain A→D "
+                f"{c['save_gain_deferral']:+.3f}, A→F {c['save_gain_estimator']:+.3f}; "
+                f"P(save_F > save_D) = {c['prob_save_F_gt_D']:.3f}")
+    add(f"| (c) estimator replacement beats deferral | **{c['status']}** | {ev_c} |\n")
 
     # ---- cost and gaps
     cost = r["cost"]

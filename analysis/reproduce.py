@@ -14,10 +14,13 @@ through :func:`analysis.dicmap.run_dicmap`, :class:`actors.matches.MatchWorker` 
 2. **continuation probe** — DIC-Map at β = 0.8 (Ĉ with Jeffreys intervals vs lead and separation, τ̂^c,
    η-sensitivity, DIC-Map's readout, τ^d, M_G, Δ̂, interventional p1/p2/pC);
 3. **β timing** — DIC-Map's deferral rollouts at every other β (M_G, τ^d; Δ̂ with the β = 0.8 τ̂^c);
-4. **matches** — readability of the estimator vs lead (nominal initiator, deferring keeper); responders A and
-   D against the nominal and the scripted-feint initiator at β = 0.8; the fixed pair (nominal, D) at every β
-   for the deferral coverage;
-5. **report** — ``DIR/results.json`` (every number), ``DIR/report.md``, ``DIR/figures/*.png``.
+4. **DAgger** — readability of the estimator vs lead (nominal initiator, deferring keeper), and responder F's
+   estimator: DAgger rounds on the reactive initiator's trajectories (round 1 against A, later rounds
+   against F), each retrained on the aggregate;
+5. **matches** — responders A and D against the nominal, the scripted-feint and the reactive initiator, and F
+   against the reactive one, at β = 0.8; the fixed pair (nominal, D) at every other β for the deferral
+   coverage;
+6. **report** — ``DIR/results.json`` (every number), ``DIR/report.md``, ``DIR/figures/*.png``.
 
 Budgets: ``tiny`` (plumbing, for the tests: about a minute), ``small`` (≤ 45 min on 2 cores), ``paper`` (the
 paper's counts, ≈ 1000 episodes per responder cell, on Ray: it needs a reachable cluster, or
@@ -40,6 +43,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from analysis import repro_report as rr
 from configs.loader import ConfigError, dump, load
@@ -66,19 +71,23 @@ class Budget:
     beta_branch_leads: tuple[float, ...]
     workers: int
     backend: str
+    dagger_episodes: int = 2             # reactive-initiator episodes per DAgger round
+    dagger_rounds: int = 1
     posterior_draws: int = 20000
     readability_folds: int = 5
 
 
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget("tiny", 3, 3, 2, 2, 1, 1, 1, (0.8, 1.0), (0.3, 0.1), (0.0, -0.1), (0.3, 0.1), 1, "serial",
-                   posterior_draws=500, readability_folds=2),
-    "small": Budget("small", 120, 30, 30, 24, 30, 40, 40, (0.8, 0.9, 1.0), None, None, (0.6, 0.05), 2,
-                    "process"),
+                   dagger_episodes=2, dagger_rounds=1, posterior_draws=500, readability_folds=2),
+    "small": Budget("small", 120, 30, 24, 16, 30, 40, 40, (0.8, 0.9, 1.0), None, None, (0.6, 0.05), 2,
+                    "process", dagger_episodes=40, dagger_rounds=2),
     "paper": Budget("paper", 1000, 30, 200, 120, 200, 1000, 60, (0.8, 0.9, 1.0), None, None, (0.6, 0.05), 32,
-                    "ray"),
+                    "ray", dagger_episodes=1000, dagger_rounds=3),
 }
-CELLS = (("A", "nominal"), ("A", "feint"), ("D", "nominal"), ("D", "feint"))
+#: (responder, initiator) cells at beta 0.8; F plays with the DAgger estimator.
+CELLS = (("A", "nominal"), ("A", "feint"), ("D", "nominal"), ("D", "feint"),
+         ("A", "reactive"), ("D", "reactive"), ("F", "reactive"))
 
 
 class UsageError(Exception):
@@ -177,31 +186,85 @@ def _run_dicmap(cfg: RunConfig, fig_dir: Path | None, t0: float) -> dict[str, An
     return data
 
 
-def _match_jobs(b: Budget, seed: int) -> list:
+#: Seed blocks of the protocols (episode i of a protocol plays seed 1e6 (seed + 1) + 1e4 block + i).
+_BLOCKS = {"readability": 0, "A/nominal": 1, "A/feint": 2, "D/nominal": 3, "D/feint": 4, "A/reactive": 5,
+           "D/reactive": 6, "F/reactive": 7, "replay/0.9": 8, "replay/1": 9}
+
+
+def _jobs(protocol: str, n: int, initiator: str, responder: str, beta: float, seed: int,
+          estimator: str = "base", keep: bool = False) -> list:
     from actors.matches import MatchJob
 
-    jobs: list[MatchJob] = []
+    block = _BLOCKS.get(protocol, 20 + sum(map(ord, protocol)) % 80)
+    base = 1_000_000 * (seed + 1) + 10_000 * block
+    return [MatchJob(protocol, i, base + i, initiator, responder, beta, estimator=estimator, keep_histories=keep)
+            for i in range(n)]
 
-    def add(protocol: str, n: int, initiator: str, responder: str, beta: float) -> None:
-        base = 1_000_000 * (seed + 1) + 10_000 * len({j.protocol for j in jobs})
-        jobs.extend(MatchJob(protocol, i, base + i, initiator, responder, beta) for i in range(n))
 
-    add("readability", b.readability_episodes, "nominal", "defer", 0.8)
+def _match_jobs(b: Budget, seed: int) -> list:
+    jobs = []
     for resp, init in CELLS:
-        add(f"{resp}/{init}", b.match_episodes, init, resp, 0.8)
+        jobs += _jobs(f"{resp}/{init}", b.match_episodes, init, resp, 0.8, seed, "dagger" if resp == "F" else "base")
     for beta in b.betas:
         if abs(beta - 0.8) > 1e-9:
-            add(f"replay/{beta:g}", b.replay_episodes, "nominal", "D", beta)
+            jobs += _jobs(f"replay/{beta:g}", b.replay_episodes, "nominal", "D", beta, seed)
     return jobs
 
 
-def _run_matches(cfg: RunConfig, est_path: str, jobs: list, workers: int, backend: str, t0: float) -> list:
+def _dagger(cfg: RunConfig, b: Budget, base: str, out: Path, workers: int, backend: str, t0: float
+            ) -> tuple[dict[str, Any], list]:
+    """The readability episodes (nominal vs deferring keeper) and the DAgger rounds of responder F's estimator:
+    round 1 plays the reactive initiator against A (base estimator), round r > 1 against F with the estimator
+    of round r − 1; each round retrains on the aggregate of the readability histories and every round so far.
+    Returns the DAgger summary (``dir`` None when too few episodes ended in a region) and the readability
+    records."""
+    from actors.matches import dagger_data
+    from learners.estimator import train_estimator
+
+    jobs = _jobs("readability", b.readability_episodes, "nominal", "defer", 0.8, cfg.seed, keep=True)
+    jobs += _jobs("dagger/1", b.dagger_episodes, "reactive", "A", 0.8, cfg.seed, keep=True)
+    records = _run_matches(cfg, {"base": base}, jobs, workers, backend, t0)
+    readability = [r for r in records if r.protocol == "readability"]
+    pool = list(records)
+    info: dict[str, Any] = {"dir": None, "rounds": []}
+    current = None
+    lc = replace(cfg.learner, estimator_epochs=b.estimator_epochs)
+    k = cfg.env.pitch.num_regions
+    for rnd in range(1, b.dagger_rounds + 1):
+        if rnd > 1:
+            assert current is not None
+            more = _jobs(f"dagger/{rnd}", b.dagger_episodes, "reactive", "F", 0.8, cfg.seed, "dagger", keep=True)
+            pool += _run_matches(cfg, {"base": base, "dagger": current}, more, workers, backend, t0)
+        data = dagger_data(pool, k)
+        if data is None:
+            info["why"] = f"round {rnd}: fewer than two episodes ended in an aim region"
+            break
+        model = train_estimator(data.histories, data.labels, lc, num_sides=k, seed=cfg.seed + rnd,
+                                groups=data.groups)
+        current = str(model.save(out / f"estimator_dagger_{rnd}"))
+        rep = model.report
+        info["rounds"].append({"round": rnd, "dir": current, "samples": int(len(data.labels)),
+                               "episodes": int(len(np.unique(data.groups))),
+                               "val_accuracy": None if rep is None else rep.val_accuracy,
+                               "train_accuracy": None if rep is None else rep.train_accuracy})
+        _status(f"DAgger round {rnd}: {len(data.labels)} histories, validation accuracy "
+                f"{rep.val_accuracy if rep else float('nan'):.3f}", t0)
+    info["dir"] = current
+    info["records"] = {p: [_record_json(r) for r in pool if r.protocol == p]
+                       for p in sorted({r.protocol for r in pool} - {"readability"})}
+    return info, readability
+
+
+def _run_matches(cfg: RunConfig, estimators: dict[str, str], jobs: list, workers: int, backend: str,
+                 t0: float) -> list:
     from actors.matches import MatchWorker
     from actors.workers import WorkerGroup, WorkerSpec
 
+    if not jobs:
+        return []
     size = max(1, min(4, math.ceil(len(jobs) / (3 * workers))))
     batches = [jobs[i:i + size] for i in range(0, len(jobs), size)]
-    group = WorkerGroup(WorkerSpec(MatchWorker, (cfg.env, est_path)), workers, backend)
+    group = WorkerGroup(WorkerSpec(MatchWorker, (cfg.env, estimators)), min(workers, len(batches)), backend)
     last = [0.0]
 
     def progress(done: int, total: int) -> None:
@@ -248,16 +311,16 @@ def _results(ns: argparse.Namespace, argv: Sequence[str], b: Budget, cfg: RunCon
     paper = BUDGETS["paper"]
     paper_units = {"estimator": paper.estimator_episodes, "probe": paper.probe_nominal,
                    "beta_timing": paper.beta_nominal * (len(paper.betas) - 1),
-                   "matches": paper.readability_episodes + len(CELLS) * paper.match_episodes
-                   + paper.replay_episodes * (len(paper.betas) - 1)}
+                   "dagger": paper.readability_episodes + paper.dagger_episodes * paper.dagger_rounds,
+                   "matches": len(CELLS) * paper.match_episodes + paper.replay_episodes * (len(paper.betas) - 1)}
     cmd = "python -m analysis.reproduce " + " ".join(shlex.quote(a) for a in argv)
     results = {
         "run": {"budget": b.name, "command": cmd, "commit": _commit(), "wall_s": wall_s, "workers": workers,
                 "backend": backend, "machine": f"{platform.node()} ({os.cpu_count()} CPUs)", "config": ns.config,
                 "seed": cfg.seed, "phases": phases},
         "estimator": est, "probe": probe_sum,
-        "readability": {"bins": [{"lo": x.lo, "hi": x.hi, "lead_s": x.lead, "accuracy": rr.count_json(x.count)}
-                                 for x in curve], "readable_lead_s": rr.readable_lead(curve),
+        "readability": {"bins": [{"lo": x.lo, "hi": x.hi, "lead_s": x.lead, "accuracy": rr.count_json(x.count),
+                                  "confidence": x.confidence} for x in curve], "readable_lead_s": rr.readable_lead(curve),
                         "episodes": len(by.get("readability", []))},
         "beta_replay": beta_rows, "responders": responders, "feint": feint, "checks": checks,
         "cost": rr.core_hours(phases, paper_units, workers), "paper": rr.PAPER,
@@ -343,11 +406,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                       backend), None, t0)
     phases["beta_timing"] = {"wall_s": time.perf_counter() - start,
                              "units": float(b.beta_nominal * (len(b.betas) - 1))}
+    n_dagger = b.readability_episodes + b.dagger_episodes * b.dagger_rounds
+    dagger, readability = timed("dagger", n_dagger, _dagger, cfg, b, est["path"], out, workers, backend, t0)
     jobs = _match_jobs(b, cfg.seed)
+    if dagger["dir"] is None:
+        jobs = [j for j in jobs if j.estimator != "dagger"]
+    estimators = {"base": est["path"], **({"dagger": dagger["dir"]} if dagger["dir"] else {})}
     _status(f"matches: {len(jobs)} episodes", t0)
-    records = timed("matches", len(jobs), _run_matches, cfg, est["path"], jobs, workers, backend, t0)
+    records = readability + timed("matches", len(jobs), _run_matches, cfg, estimators, jobs, workers, backend, t0)
     results = _results(ns, argv, b, cfg, est, probe, beta_maps, records, phases, workers, backend,
                        time.perf_counter() - t0)
+    results["dagger"] = dagger
     from analysis.repro_figures import write_figures
 
     results["figures"] = [str(p.relative_to(out)) for p in write_figures(results, out / "figures")]
@@ -367,7 +436,7 @@ def _json_default(v: Any) -> Any:
 
 
 def _record_json(r: Any) -> dict[str, Any]:
-    d = {k: getattr(r, k) for k in r.__dataclass_fields__}
+    d = {k: getattr(r, k) for k in r.__dataclass_fields__ if k != "histories"}
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
 
 

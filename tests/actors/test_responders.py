@@ -51,3 +51,22 @@ def test_bad_specs_are_refused() -> None:
         ResponderSpec("x", 0.8, "guess")
     with pytest.raises(ValueError):
         ResponderSpec("x", 0.8, "ball", deadline_m=-1)
+
+
+def init_frame(keeper_y: float, can_act: bool = True) -> np.ndarray:
+    f = np.zeros(21)
+    f[16], f[20] = keeper_y, float(can_act)
+    return f[None, None, :]                # [batch 1, history 1, frame]
+
+
+def test_reactive_initiator_revises_away_from_the_keeper_while_it_can_act() -> None:
+    from actors.scripted import ReactiveInitiator
+
+    r = ReactiveInitiator(2, CENTERS)
+    r.region = 1
+    assert r.act(init_frame(0.05), None)[0][0] == 1           # keeper barely moved
+    assert r.act(init_frame(-0.3), None)[0][0] == 1           # keeper moving away from the aim
+    assert r.act(init_frame(0.3, can_act=False), None)[0][0] == 1   # body committed: no revision
+    assert r.act(init_frame(0.3), None)[0][0] == 0 and r.revisions == 1
+    with pytest.raises(ValueError):
+        ReactiveInitiator(2, (0.0,))

@@ -47,8 +47,9 @@ def test_accuracy_vs_lead_bins_by_lead_and_skips_episodes_outside_the_regions() 
     a = M(side=1, estimator_reads=((0.05, 1, 0.9), (0.15, 0, 0.6), (0.55, 1, 0.99)))
     b = M(side=0, estimator_reads=((0.07, 0, 0.9), (0.12, 0, 0.8)))
     c = M(side=-1, estimator_reads=((0.05, 1, 0.9),))      # centre: no label
-    curve = rr.accuracy_vs_lead([a, b, c], k=2, bin_s=0.1, max_lead_s=1.0)
+    curve = rr.accuracy_vs_lead([a, b, c], k=2, edges=(0.0, 0.1, 0.2, 0.5, 1.0))
     assert [(x.lo, x.count.k, x.count.n) for x in curve] == [(0.0, 2, 2), (0.1, 1, 2), (0.5, 1, 1)]
+    assert curve[0].confidence == pytest.approx(0.9)
     assert curve[0].lead == pytest.approx(0.06)
     assert rr.readable_lead(curve) == pytest.approx(0.06)   # the 0.1 bin (1/2) breaks the run up to contact
 
@@ -134,3 +135,18 @@ def test_render_markdown_names_the_checks_the_paper_and_what_is_missing() -> Non
     assert "Feint:" in md and "no difference" in md
     for item in rr.NOT_BUILT:
         assert item in md
+
+
+def _row(read_k: int, save_k: int, n: int = 100) -> dict:
+    return {"read_accuracy": rr.count_json(Count(read_k, n)), "save": rr.count_json(Count(save_k, n))}
+
+
+def test_estimator_vs_deferral_needs_comparable_read_gains_and_a_resolved_save_gain() -> None:
+    rows = {"A/reactive": _row(35, 24), "D/reactive": _row(73, 25), "F/reactive": _row(72, 47)}
+    ok = rr.check_estimator_vs_deferral(rows)
+    assert ok["status"] == "pass" and ok["comparable_read_gains"]
+    assert ok["save_gain_estimator"] == pytest.approx(0.23)
+    rows["F/reactive"] = _row(72, 26)           # same read gain, no save gain: fails
+    assert rr.check_estimator_vs_deferral(rows)["status"] == "fail"
+    rows["F/reactive"] = _row(40, 47)           # save gain but no comparable read gain: fails
+    assert rr.check_estimator_vs_deferral(rows)["status"] == "fail"
