@@ -1,8 +1,8 @@
 """PNG figures of the reproduction report, drawn from the ``results.json`` data (matplotlib, Agg backend).
 
 * ``readability.png`` — the frozen estimator's accuracy vs lead with Jeffreys intervals, τ̂^c and 0.8;
-* ``beta_replay.png`` — (a) M_G and Δ̂ vs β, (b) fixed-policy deferral coverage vs M_G with Jeffreys
-  intervals and cell counts (paper, Fig. 7), the paper's two points beside ours;
+* ``beta_replay.png`` — (a) M_G and Δ̂ vs β, (b) fixed-policy deferral coverage vs β and (c) vs M_G (where
+  M_G is defined) with Jeffreys intervals and cell counts (paper, Fig. 7), the paper's points beside ours;
 * ``responders.png`` — save rates of A and D against the nominal and feint initiators, with intervals.
 
 The DIC-Map figures of the β = 0.8 probe (capability vs lead and vs separation, ...) are written by
@@ -70,7 +70,7 @@ def _beta(r: dict[str, Any], out: Path) -> Path | None:
     if not br["betas"]:
         return None
     plt = _plt()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, (a, mid, b) = plt.subplots(1, 3, figsize=(14, 3.9))
     betas = np.array(br["betas"])
     for key, label, m in (("M_G", "M_G ours", "o-"), ("delta_hat", "Δ̂ ours", "s-")):
         vals = np.array([np.nan if v is None else v for v in br[key]], float)
@@ -84,6 +84,20 @@ def _beta(r: dict[str, Any], out: Path) -> Path | None:
     a.set_ylabel("margin (s)")
     a.set_title("(a) spare-time and no-reaction margins")
     a.legend(fontsize=7)
+    cov = [(beta, cc) for beta, cc in zip(br["betas"], br["coverage"], strict=True) if cc is not None]
+    if cov:
+        v, e = _err([cc for _, cc in cov])
+        mid.errorbar([x for x, _ in cov], v, yerr=e, marker="o", capsize=3, label="ours (fixed D)")
+        for x, cc in cov:
+            mid.annotate(f"{cc['k']}/{cc['n']}", (x, cc["value"]), textcoords="offset points", xytext=(5, 5),
+                       fontsize=7)
+    pcv = [(x, cc) for x, cc in zip(pb["betas"], pb["coverage"], strict=True) if cc is not None]
+    mid.plot([x for x, _ in pcv], [cc["value"] for _, cc in pcv], "o", mfc="none", color="tab:red", label="paper")
+    mid.set_xlabel("β (launch-speed scale)")
+    mid.set_ylabel("deferral coverage")
+    mid.set_ylim(-0.03, 1.03)
+    mid.set_title("(b) deferral coverage vs β")
+    mid.legend(fontsize=7)
     pts = [(mg, c, beta) for mg, c, beta in zip(br["M_G"], br["coverage"], br["betas"], strict=True)
            if mg is not None and c is not None]
     if pts:
@@ -97,7 +111,7 @@ def _beta(r: dict[str, Any], out: Path) -> Path | None:
     b.set_xlabel("responder spare-time margin M_G (s)")
     b.set_ylabel("deferral coverage")
     b.set_ylim(-0.03, 1.03)
-    b.set_title("(b) deferral coverage vs M_G (Jeffreys 95 %)")
+    b.set_title("(c) coverage vs M_G (Jeffreys 95 %)")
     b.legend(fontsize=7)
     return _save(fig, out / "beta_replay.png")
 
