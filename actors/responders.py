@@ -15,7 +15,8 @@ region's centre from then on. ``how`` records what triggered the read:
 The shipped specs: ``A`` (commit-on-read) commits at confidence 0.8; ``D`` (deferral) never commits on
 confidence and waits for the deadline 0.24 m, which the nominal run-up reaches 0.15–0.25 s before contact
 (pelvis–ball distance 0.38 m at 0.77 s, 0.28 m at 0.37 s, 0.23 m at 0.17 s, 0.22 m at 0.07 s on seeds
-500–504), then follows its estimator; ``F`` is A's protocol (its match gives it the DAgger estimator);
+500–504), then follows its estimator; ``early`` follows the early read: the same with the deadline 0.34 m,
+about 0.5 s before contact (before a feint's switch 0.45 s before contact); ``F`` is A's protocol (its match gives it the DAgger estimator);
 ``defer`` never moves (readability of ŷ against a still keeper).
 Calling loop::
 
@@ -67,6 +68,7 @@ SPECS: dict[str, ResponderSpec] = {
     "A": ResponderSpec("A", 0.8, "estimator"),
     "D": ResponderSpec("D", math.inf, "estimator", deadline_m=0.24),
     "F": ResponderSpec("F", 0.8, "estimator"),          # A's protocol; the match gives it the DAgger estimator
+    "early": ResponderSpec("early", math.inf, "estimator", deadline_m=0.34),
     "defer": ResponderSpec("defer", math.inf, "none"),
 }
 

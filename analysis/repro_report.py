@@ -227,7 +227,8 @@ def check_estimator_vs_deferral(rows: dict[str, Any], comparable: float = 0.15) 
 
 
 def feint_comparison(deferral: Sequence[Any], follow: Sequence[Any]) -> dict[str, Any]:
-    """Save rate against the scripted feint: deferral (D) vs following the early read (A), Fisher's test."""
+    """Save rate against the scripted feint: deferral (D) vs following the early read (``early``), Fisher's
+    test."""
     a = _count(sum(m.outcome == "save" for m in deferral), len(deferral))
     b = _count(sum(m.outcome == "save" for m in follow), len(follow))
     out: dict[str, Any] = {"deferral": count_json(a), "follow_early_read": count_json(b)}
@@ -305,6 +306,22 @@ def mean_commit_lead(matches: Sequence[Any]) -> float | None:
     return float(np.mean(v)) if v else None
 
 
+def _reactive_why(ra: dict[str, Any]) -> str:
+    a, f, d = (ra.get(f"{x}/reactive", {}) for x in "AFD")
+    la, lf, ld = (x.get("mean_commit_lead_s") for x in (a, f, d))
+    if la is None or lf is None or ld is None:
+        return ""
+    return (f" A and F commit {la:.2f} and {lf:.2f} s before contact on average (their estimators pass 0.8 "
+            "at the first decisions of the run-up, where the readability table shows them overconfident), so "
+            "the reactive initiator, whose body can revise until about τ̂^c before contact, sees the keeper "
+            f"move and switches away ({_f(a.get('revisions_per_episode'), 2)} and "
+            f"{_f(f.get('revisions_per_episode'), 2)} revisions per episode); D commits {ld:.2f} s before "
+            "contact, when a revision can no longer move the ball."
+            + (" In our physics deferral, not the estimator, carries the save rate against this initiator: the "
+               "paper's claim (c) is not reproduced." if (d.get("save") or {}).get("value", 0)
+               > (f.get("save") or {}).get("value", 0) else ""))
+
+
 def _commit_sentence(name: str, lead: float | None, switch_lead: float = 0.45) -> str:
     if lead is None:
         return f" {name} made no read against the feint."
@@ -333,19 +350,27 @@ def differences(r: dict[str, Any]) -> list[str]:
             f"**Feint:** deferral saves {d['value']:.3f} and following the early read {a['value']:.3f} (paper "
             f"{P['feint']['deferral']} vs {P['feint']['follow_early_read']}): " + direction
             + "".join(_commit_sentence(name, r["responders"].get(f"{name}/feint", {}).get("mean_commit_lead_s"))
-                      for name in ("A", "D")))
+                      for name in ("early", "D")))
     br = r["beta_replay"]
     cov = [c for c in br["coverage"] if c is not None]
     if len(cov) >= 2:
         out.append(
             f"**β replay:** our fixed-policy deferral coverage goes {cov[0]['value']:.3f} (n = {cov[0]['n']}) → "
             f"{cov[-1]['value']:.3f} (n = {cov[-1]['n']}) from β {br['betas'][0]:g} to {br['betas'][-1]:g} "
-            f"(paper 0.741 → 0.474). Our fixed responder is the scripted D, not a learned league policy, and "
-            "our keeper's cover time differs from the paper's, so the levels differ.")
+            f"(paper 0.741 → 0.474). Our keeper must start its cover τ^d = "
+            + ", ".join("—" if t is None else f"{t:.2f}" for t in br["tau_d"])
+            + f" s before contact at β {', '.join(f'{x:g}' for x in br['betas'])}, and the fixed D commits "
+            + f"{_f(r['responders'].get('D/nominal', {}).get('mean_commit_lead_s'), 2)} s before contact on average: "
+            "where τ^d exceeds that lead, its deferral can no longer save. The direction agrees with the paper; "
+            "the levels differ because our fixed responder is the scripted D over the model-based keeper, not a "
+            "learned league policy.")
     mg = [v for v in br["M_G"] if v is not None]
     if len(mg) >= 2:
-        out.append(f"**M_G:** ours {mg[0]:.3f} → {mg[-1]:.3f} s (paper 0.130 → 0.005 s): M_G = t_flight − "
-                   "t_cover depends on our Go2 skill's fastest cover, which is not the paper's keeper.")
+        out.append(f"**M_G:** ours {mg[0]:.3f} → {mg[-1]:.3f} s (paper 0.130 → 0.005 s): the same direction, "
+                   "but " + ("negative: our Go2 needs longer to cover than the ball's flight, so it must start "
+                             "before contact (the interventional p_C, a cover started 0.1 s after contact, "
+                             "saves nothing)" if mg[0] < 0 else "at other levels") + "; M_G = t_flight − t_cover is "
+                   "set by the keeper skill's fastest cover, which is not the paper's keeper.")
     ra = r["responders"]
     cells = {x: ra.get(f"{x}/reactive") for x in "ADF"}
     if all(c is not None and c["read_accuracy"] is not None and c["save"] is not None for c in cells.values()):
@@ -356,8 +381,7 @@ def differences(r: dict[str, Any]) -> list[str]:
             f"**Reactive protocol (Table I):** ours {txt} (paper: " + "; ".join(
                 f"{x} read {pa[x]['read']}, save {pa[x]['save']}" for x in "ADF") + "). Our responders are "
             "scripted over a model-based keeper and our reactive initiator is a scripted rule, not the paper's "
-            "learned policies, so the levels are not expected to match; the mechanism check (c) below compares "
-            "the direction.")
+            "learned policies, so the levels are not expected to match." + _reactive_why(ra))
     elif cells["F"] is None:
         out.append("**Table I:** responder F was not played (the DAgger estimator could not be trained), so the "
                    "estimator-vs-deferral comparison is not measured.")
@@ -475,11 +499,13 @@ def render_markdown(r: dict[str, Any]) -> str:
     add("![beta](figures/beta_replay.png)\n")
 
     # ---- responders
-    add("## Responders A and D at β = 0.8\n")
+    add("## Responders at β = 0.8\n")
     add("A (commit-on-read) covers its estimator's argmax once the confidence passes 0.8. D (deferral) ignores "
         "the confidence and waits for a deadline it can see — the shooter's pelvis within 0.24 m of the ball, "
         "0.15–0.25 s before a nominal contact — and then covers its estimator's argmax (the ball's flight, if "
-        "seen first). *Deferred* = did not commit on confidence. Initiators: `nominal` (one aim) and `feint` "
+        "seen first); `early` follows the early read: the same with the deadline 0.34 m, about 0.5 s before "
+        "contact, before a feint's switch. *Deferred* = did not commit on confidence. Initiators: `nominal` (one "
+        "aim), `feint` "
         "(one switch to the other region 0.45 s before its own nominal contact, a pre-pass of the same seed) and "
         "`reactive` (next section). "
         "A keeper dive ends on the ground, so 'keeper down' counts dives, not failures.\n")
@@ -517,7 +543,7 @@ def render_markdown(r: dict[str, Any]) -> str:
     add("### Scripted feint: deferral vs following the early read\n")
     add("| | paper | ours |\n|---|---|---|")
     add(f"| deferral (D) save rate | {P['feint']['deferral']} | {_c(fe['deferral'])} |")
-    add(f"| following the early read (A) save rate | {P['feint']['follow_early_read']} | "
+    add(f"| following the early read (`early`) save rate | {P['feint']['follow_early_read']} | "
         f"{_c(fe['follow_early_read'])} |")
     add(f"| Fisher p (ours) | — | {_f(fe.get('fisher_p'))} |\n")
     for s in r.get("sentences", []):

@@ -86,7 +86,7 @@ BUDGETS: dict[str, Budget] = {
                     "ray", dagger_episodes=1000, dagger_rounds=3),
 }
 #: (responder, initiator) cells at beta 0.8; F plays with the DAgger estimator.
-CELLS = (("A", "nominal"), ("A", "feint"), ("D", "nominal"), ("D", "feint"),
+CELLS = (("A", "nominal"), ("A", "feint"), ("D", "nominal"), ("D", "feint"), ("early", "feint"),
          ("A", "reactive"), ("D", "reactive"), ("F", "reactive"))
 
 
@@ -188,7 +188,7 @@ def _run_dicmap(cfg: RunConfig, fig_dir: Path | None, t0: float) -> dict[str, An
 
 #: Seed blocks of the protocols (episode i of a protocol plays seed 1e6 (seed + 1) + 1e4 block + i).
 _BLOCKS = {"readability": 0, "A/nominal": 1, "A/feint": 2, "D/nominal": 3, "D/feint": 4, "A/reactive": 5,
-           "D/reactive": 6, "F/reactive": 7, "replay/0.9": 8, "replay/1": 9}
+           "D/reactive": 6, "F/reactive": 7, "replay/0.9": 8, "replay/1": 9, "early/feint": 10}
 
 
 def _jobs(protocol: str, n: int, initiator: str, responder: str, beta: float, seed: int,
@@ -303,7 +303,7 @@ def _results(ns: argparse.Namespace, argv: Sequence[str], b: Budget, cfg: RunCon
     responders = {f"{resp}/{init}": rr.responder_summary(by.get(f"{resp}/{init}", []), k) for resp, init in CELLS}
     for key, row in responders.items():
         row["mean_commit_lead_s"] = rr.mean_commit_lead(by.get(key, []))
-    feint = rr.feint_comparison(by.get("D/feint", []), by.get("A/feint", []))
+    feint = rr.feint_comparison(by.get("D/feint", []), by.get("early/feint", []))
     coverage_counts = [rr.deferral_coverage(replay[beta]) for beta in b.betas]
     checks = {"a_readable_before_commitment": rr.check_readable(curve, tau_c),
               "b_beta_lowers_coverage": rr.check_beta(b.betas, coverage_counts),
@@ -315,7 +315,7 @@ def _results(ns: argparse.Namespace, argv: Sequence[str], b: Budget, cfg: RunCon
                    "matches": len(CELLS) * paper.match_episodes + paper.replay_episodes * (len(paper.betas) - 1)}
     cmd = "python -m analysis.reproduce " + " ".join(shlex.quote(a) for a in argv)
     results = {
-        "run": {"budget": b.name, "command": cmd, "commit": _commit(), "wall_s": wall_s, "workers": workers,
+        "run": {"budget": b.name, "command": cmd, "commit": ns.commit, "wall_s": wall_s, "workers": workers,
                 "backend": backend, "machine": f"{platform.node()} ({os.cpu_count()} CPUs)", "config": ns.config,
                 "seed": cfg.seed, "phases": phases},
         "estimator": est, "probe": probe_sum,
@@ -371,6 +371,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     b = BUDGETS[ns.budget]
+    ns.commit = _commit()                 # the code this run starts from
     workers, backend = ns.workers or b.workers, ns.backend or b.backend
     out = Path(ns.out)
     problem = _check_out(out, ns.force)
