@@ -354,16 +354,22 @@ def differences(r: dict[str, Any]) -> list[str]:
     br = r["beta_replay"]
     cov = [c for c in br["coverage"] if c is not None]
     if len(cov) >= 2:
+        falls = cov[-1]["value"] < cov[0]["value"]
+        tds = ", ".join("—" if t is None else f"{t:+.2f}" for t in br["tau_d"])
+        ipc = [c for c in br["interventional_pc"] if c is not None]
         out.append(
             f"**β replay:** our fixed-policy deferral coverage goes {cov[0]['value']:.3f} (n = {cov[0]['n']}) → "
             f"{cov[-1]['value']:.3f} (n = {cov[-1]['n']}) from β {br['betas'][0]:g} to {br['betas'][-1]:g} "
-            f"(paper 0.741 → 0.474). Our keeper must start its cover τ^d = "
-            + ", ".join("—" if t is None else f"{t:.2f}" for t in br["tau_d"])
-            + f" s before contact at β {', '.join(f'{x:g}' for x in br['betas'])}, and the fixed D commits "
-            + f"{_f(r['responders'].get('D/nominal', {}).get('mean_commit_lead_s'), 2)} s before contact on average: "
-            "where τ^d exceeds that lead, its deferral can no longer save. The direction agrees with the paper; "
-            "the levels differ because our fixed responder is the scripted D over the model-based keeper, not a "
-            "learned league policy.")
+            f"(paper 0.741 → 0.474): " + ("the same direction as the paper. " if falls else
+                                         "it does not fall, unlike the paper's. ")
+            + f"τ^d (the latest lead at which starting a cover of the true side still saves; negative: after "
+            f"contact) is {tds} s at β {', '.join(f'{x:g}' for x in br['betas'])}, and the fixed D commits "
+            f"{_f(r['responders'].get('D/nominal', {}).get('mean_commit_lead_s'), 2)} s before contact on "
+            "average, earlier than τ^d at every β where it still saves"
+            + ("" if not ipc else "; the interventional p_C (a cover started 0.1 s after contact) goes "
+               + " → ".join(f"{c['value']:.2f} ({c['k']}/{c['n']})" for c in ipc)
+               + ", so a later deferral would feel the faster ball")
+            + ". Our fixed responder is the scripted D over the model-based keeper, not a learned league policy.")
     mg = [v for v in br["M_G"] if v is not None]
     if len(mg) >= 2:
         out.append(f"**M_G:** ours {mg[0]:.3f} → {mg[-1]:.3f} s (paper 0.130 → 0.005 s): the same direction, "
@@ -432,7 +438,9 @@ def render_markdown(r: dict[str, Any]) -> str:
     add = L.append
     run = r["run"]
     add(f"# Reproduction of the paper's Section IV — budget `{run['budget']}`\n")
-    add(f"Command: `{run['command']}`  \nCommit: `{run['commit']}`  \nWall time: {run['wall_s']:.0f} s on "
+    rendered = f"  \nReport text rendered from its results.json by commit `{run['rendered_by']}`" if run.get(
+        "rendered_by") else ""
+    add(f"Command: `{run['command']}`  \nCommit: `{run['commit']}`{rendered}  \nWall time: {run['wall_s']:.0f} s on "
         f"{run['workers']} worker(s) ({run['backend']}); machine: {run['machine']}.\n")
     add("Every number below is measured by this command in this run (counts are `k/n`; intervals are central "
         "Jeffreys 95 % intervals). The paper's numbers come from its Isaac Lab system with learned skills; "
@@ -481,7 +489,7 @@ def render_markdown(r: dict[str, Any]) -> str:
     add("## Fixed-policy β replay (nominal initiator vs responder D, only β changes)\n")
     add("M_G and τ^d come from DIC-Map's interventional deferral rollouts at each β; Δ̂ = τ̂^c − τ^d + ℓ with "
         "τ̂^c of the β = 0.8 probe (the body up to contact is identical across β); the deferral coverage is "
-        "the save rate of the *fixed* responder D in the episodes where it was still deferring at contact (no "
+        "the save rate of the *fixed* responder D in the episodes where it deferred (did not commit on confidence; no "
         "oracle: at its deadline it covers its estimator's read). The interventional p_C "
         "(cover the true side 0.1 s after contact) is shown beside it.\n")
     add("| β | M_G paper | M_G ours | Δ̂ paper | Δ̂ ours | τ^d ours | coverage paper | coverage ours (fixed D) | "

@@ -2,6 +2,7 @@
 
     python -m analysis.reproduce --budget tiny|small|paper --out DIR [--force] [--config FILE]
         [--estimator DIR] [--workers N] [--backend serial|process|ray] [--ray-address ADDR] [key=value ...]
+    python -m analysis.reproduce --rerender DIR      # report.md and figures again from DIR/results.json
 
 A thin entry point: the rollouts run on the workers of the game layer (:class:`actors.probe.ProbePool`
 through :func:`analysis.dicmap.run_dicmap`, :class:`actors.matches.MatchWorker` on
@@ -357,9 +358,34 @@ def _connect_ray(address: str) -> str | None:
     return None
 
 
+def rerender(directory: Path) -> int:
+    """Re-render ``report.md`` and the figures of a finished run from its ``results.json`` (no simulation;
+    the numbers are unchanged, the report names the commit that rendered it)."""
+    path = directory / "results.json"
+    try:
+        results = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        print(f"error: cannot read {path} ({err})", file=sys.stderr)
+        return 2
+    from analysis.repro_figures import write_figures
+
+    results["run"]["rendered_by"] = _commit()
+    results["sentences"] = rr.differences(results)
+    results["figures"] = [str(p.relative_to(directory)) for p in write_figures(results, directory / "figures")]
+    path.write_text(json.dumps(results, indent=2) + "\n")
+    (directory / "report.md").write_text(rr.render_markdown(results))
+    print(f"rendered {directory / 'report.md'}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point (module docstring); returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--rerender"]:
+        if len(argv) != 2:
+            print("error: --rerender takes one run directory", file=sys.stderr)
+            return 2
+        return rerender(Path(argv[1]))
     t0 = time.perf_counter()
     try:
         ns = _parse(argv)

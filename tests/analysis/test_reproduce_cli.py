@@ -50,3 +50,13 @@ def test_tiny_budget_end_to_end(tmp_path, capsys) -> None:
     for fig in r["figures"]:
         assert (out / fig).is_file() and Path(fig).suffix == ".png"
     assert len((out / "matches.jsonl").read_text().splitlines()) == 10   # readability + 8 cells + 1 replay
+    before = json.loads((out / "results.json").read_text())
+    assert reproduce.main(["--rerender", str(out)]) == 0          # text and figures again, same numbers
+    after = json.loads((out / "results.json").read_text())
+    assert after["responders"] == before["responders"] and after["run"]["rendered_by"]
+    assert "rendered from its results.json" in (out / "report.md").read_text()
+
+
+def test_rerender_needs_a_results_file(tmp_path, capsys) -> None:
+    assert reproduce.main(["--rerender", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.startswith("error:")
