@@ -121,18 +121,24 @@ def _responders(r: dict[str, Any], out: Path) -> Path | None:
     if not rows:
         return None
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    fig, ax = plt.subplots(figsize=(7, 4.2))
     v, e = _err([c for _, c in rows])
     x = np.arange(len(rows))
-    ax.bar(x, v, yerr=e, capsize=4, color=["tab:blue" if k.startswith("A") else "tab:green" for k, _ in rows])
+    colors = {"A": "tab:blue", "D": "tab:green", "F": "tab:purple", "early": "tab:orange"}
+    ax.bar(x, v, yerr=e, capsize=4, color=[colors.get(k.split("/")[0], "tab:gray") for k, _ in rows])
     for i, (_, c) in enumerate(rows):
-        ax.text(i, 0.02, f"{c['k']}/{c['n']}", ha="center", fontsize=8, color="white")
+        ax.text(i, min(c["hi"] + 0.02, 0.97), f"{c['k']}/{c['n']}", ha="center", fontsize=8)
     fe = PAPER["feint"]
-    for key, val in (("A/feint", fe["follow_early_read"]), ("D/feint", fe["deferral"])):
-        keys = [k for k, _ in rows]
+    keys = [k for k, _ in rows]
+    for key, val in (("early/feint", fe["follow_early_read"]), ("D/feint", fe["deferral"])):
         if key in keys:
-            ax.plot(keys.index(key), val, "r_", ms=20, mew=2, label="paper (feint)" if key == "A/feint" else None)
-    ax.set_xticks(x, [k for k, _ in rows])
+            ax.plot(keys.index(key), val, "r_", ms=20, mew=2, label="paper (feint)" if key == "D/feint" else None)
+    for name in ("A", "D", "F"):
+        key = f"{name}/reactive"
+        if key in keys:
+            ax.plot(keys.index(key), PAPER["responders"][name]["save"], "m_", ms=20, mew=2,
+                    label="paper (Table I, reactive)" if name == "A" else None)
+    ax.set_xticks(x, keys, rotation=30, ha="right")
     ax.set_ylabel("save rate")
     ax.set_ylim(0, 1.05)
     ax.set_title("responders at β = 0.8 (Jeffreys 95 %)")
