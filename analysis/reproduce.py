@@ -341,7 +341,7 @@ def _check_out(out: Path, force: bool) -> str | None:
     return None
 
 
-def _connect_ray(address: str) -> str | None:
+def _connect_ray(address: str, workers: int) -> str | None:
     try:
         import ray
     except ImportError:
@@ -355,6 +355,11 @@ def _connect_ray(address: str) -> str | None:
     except (ConnectionError, RuntimeError, ValueError) as err:
         return (f"no Ray cluster reachable at {address!r} ({type(err).__name__}); start one "
                 "(configs/cluster/ray-cluster.yaml) or pass --backend process")
+    free = ray.available_resources().get("CPU", 0.0)
+    if free < workers:
+        ray.shutdown()
+        return (f"the Ray cluster at {address!r} has {free:g} free CPUs and this run wants {workers} workers; "
+                "pass --workers N or use a larger cluster")
     return None
 
 
@@ -402,7 +407,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(ns.out)
     problem = _check_out(out, ns.force)
     if problem is None and backend == "ray":
-        problem = _connect_ray(ns.ray_address)
+        problem = _connect_ray(ns.ray_address, workers)
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
