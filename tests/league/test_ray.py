@@ -73,7 +73,32 @@ def test_connects_to_a_running_cluster(tmp_path):
         assert auto.returncode == 0, auto.stderr
         assert "connected to the running cluster" in auto.stdout
     finally:
-        subprocess.run([RAY, "stop", "--force"], capture_output=True, timeout=120)
+        _stop_cluster(port)
+
+
+def _stop_cluster(port: int) -> None:
+    """Stop the cluster this test started, and only it: ``ray stop`` would kill every Ray instance on the
+    machine, other people's runs included. Its processes name its GCS port on their command lines."""
+    marks = (f"127.0.0.1:{port}", f"--gcs_server_port={port}", f"--port={port}")
+    for _ in range(3):
+        victims = []
+        for proc in Path("/proc").iterdir():
+            if not proc.name.isdigit() or int(proc.name) == os.getpid():
+                continue
+            try:
+                cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if any(m in cmd for m in marks):
+                victims.append(int(proc.name))
+        for pid in victims:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if not victims:
+            return
+        time.sleep(0.5)
 
 
 def _final_state(d: Path) -> dict:
