@@ -6,7 +6,7 @@ Prints one JSON object. Both are measured in this process, interleaved, on the s
 ``raw_steps_per_s`` (a bare ``mujoco.mj_step`` loop replaying the same episode: its start state and the
 controls the S-WBCs wrote at every tick, so both do the same physical work),
 ``env_steps_per_s`` (physics steps per wall second inside ``PenaltyEnv.step`` with both S-WBCs running),
-and ``ratio`` = env / raw (goal ≥ 0.8).
+and ``ratio`` = env / raw (goal ≥ 0.9, issue 13).
 """
 
 from __future__ import annotations
@@ -70,17 +70,13 @@ def env_rate(env: PenaltyEnv, seed: int) -> tuple[float, int]:
     return env.state.sim_steps / wall, env.state.sim_steps
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--episodes", type=int, default=3)
-    ap.add_argument("--skills", default="reference", choices=["reference", "hold"])
-    ap.add_argument("--repeats", type=int, default=3)
-    args = ap.parse_args()
-    cfg = load(RunConfig, overrides=[f"env.skills.shooter={args.skills}", f"env.skills.keeper={args.skills}"])
+def measure(episodes: int = 3, repeats: int = 3, skills: str = "reference") -> dict[str, object]:
+    """Everything this script reports, as a dict (``python -m benchmarks`` calls this)."""
+    cfg = load(RunConfig, overrides=[f"env.skills.shooter={skills}", f"env.skills.keeper={skills}"])
     env = PenaltyEnv(cfg.env)
     raws, envs, total = [], [], 0
-    for r in range(args.repeats):
-        for e in range(args.episodes):
+    for r in range(repeats):
+        for e in range(episodes):
             seed = 100 * r + e
             start, ctrls, wrenches = record_controls(env, seed)
             raws.append(raw_rate(env, start, ctrls, wrenches))
@@ -89,12 +85,21 @@ def main() -> None:
             total += n
     raw, inside = float(np.median(raws)), float(np.median(envs))
     sim_time = total * cfg.env.timing.physics_dt
-    print(json.dumps({
-        "benchmark": "env_throughput", "skills": args.skills, "nq": env.model.nq, "nv": env.model.nv,
+    return {
+        "benchmark": "env_throughput", "skills": skills, "nq": env.model.nq, "nv": env.model.nv,
         "raw_steps_per_s": round(raw, 1), "env_steps_per_s": round(inside, 1), "ratio": round(inside / raw, 3),
         "realtime_factor": round(inside * cfg.env.timing.physics_dt, 2), "sim_s": round(sim_time, 2),
-        "goal_ratio": 0.8,
-    }))
+        "goal_ratio": 0.9,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--skills", default="reference", choices=["reference", "hold"])
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    print(json.dumps(measure(args.episodes, args.repeats, args.skills)))
 
 
 if __name__ == "__main__":

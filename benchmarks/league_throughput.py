@@ -69,12 +69,12 @@ def iteration(cfg: RunConfig, group, remote: bool, episodes: int) -> dict[str, f
     return {"iteration_s": wall, "collect_s": collect_s, "update_s": wall - collect_s}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--episodes", type=int, default=6)
-    ap.add_argument("--skills", default="reference", choices=["reference", "hold"])
-    args = ap.parse_args()
-    over = [f"env.skills.shooter={args.skills}", f"env.skills.keeper={args.skills}", "workers.envs_per_worker=1",
+def measure(episodes: int, skills: str = "reference", placements_too: bool = True,
+            on_group=None) -> dict[str, object]:
+    """Everything this script reports, as a dict (``python -m benchmarks`` calls this). ``on_group(group)``
+    is called with the two-actor Ray group after its timed run (the benchmark suite reads the workers'
+    peak memory there); ``placements_too=False`` skips the two train_iteration placements."""
+    over = [f"env.skills.shooter={skills}", f"env.skills.keeper={skills}", "workers.envs_per_worker=1",
             "env.estimator="]
     cfg1 = load(RunConfig, overrides=[*over, "workers.num_workers=1"])
     cfg2 = load(RunConfig, overrides=[*over, "workers.num_workers=2"])
@@ -84,9 +84,10 @@ def main() -> None:
 
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1",
              runtime_env=ray_runtime_env())
+    extra: dict[str, object] = {}
     try:
         local = make_rollout_group(cfg1, local=True)
-        reqs = requests(cfg1, args.episodes, 2, 0)
+        reqs = requests(cfg1, episodes, 2, 0)
         local.map("collect", requests(cfg1, 1, 1, 999))                 # warm-up (imports, first env)
         r_local, out = rate(local, reqs)                                # the same two requests everywhere
         ray1 = make_rollout_group(cfg1, local=False)                    # 1 actor, 1 CPU
@@ -96,7 +97,10 @@ def main() -> None:
         ray2 = make_rollout_group(cfg2, local=False)                    # 2 actors, 1 CPU each
         ray2.map("collect", requests(cfg1, 1, 2, 999))
         r_ray2, _ = rate(ray2, reqs)
-        placements = {p: iteration(cfg2, ray2, p == "actor", 2 * args.episodes) for p in ("driver", "actor")}
+        if on_group is not None:
+            extra.update(on_group(ray2))
+        placements = ({p: iteration(cfg2, ray2, p == "actor", 2 * episodes) for p in ("driver", "actor")}
+                      if placements_too else {})
         ray2.close()
         r_local_b, _ = rate(local, reqs)                                # local again: bracket the Ray runs
         r_local = (r_local + r_local_b) / 2
@@ -107,18 +111,30 @@ def main() -> None:
         update_s = time.perf_counter() - t0
     finally:
         ray.shutdown()
-    d, a = placements["driver"], placements["actor"]
-    print(json.dumps({
-        "benchmark": "league_throughput", "skills": args.skills, "episodes_per_request": args.episodes,
+    result: dict[str, object] = {
+        "benchmark": "league_throughput", "skills": skills, "episodes_per_request": episodes,
         "local_steps_per_s": round(r_local, 1), "ray1_steps_per_s": round(r_ray1, 1),
         "ray2_steps_per_s": round(r_ray2, 1), "ratio_ray1_local": round(r_ray1 / r_local, 3),
         "ratio_ray2_ray1": round(r_ray2 / r_ray1, 3),
         "learner_samples_per_s": round(len(batch) * cfg1.learner.epochs / update_s, 1), "learner_batch": len(batch),
-        "placement": {p: {k: round(v, 3) for k, v in m.items()} for p, m in placements.items()},
-        "learner_wait_share": {p: round(m["collect_s"] / m["iteration_s"], 3) for p, m in placements.items()},
-        "ratio_update_driver_actor": round(d["update_s"] / a["update_s"], 3),
         "goals": {"ratio_ray1_local": 0.95, "ratio_ray2_ray1": 1.8},
-    }))
+        **extra, "_batch": batch, "_cfg": cfg1,
+    }
+    if placements:
+        d, a = placements["driver"], placements["actor"]
+        result["placement"] = {p: {k: round(v, 3) for k, v in m.items()} for p, m in placements.items()}
+        result["learner_wait_share"] = {p: round(m["collect_s"] / m["iteration_s"], 3) for p, m in placements.items()}
+        result["ratio_update_driver_actor"] = round(d["update_s"] / a["update_s"], 3)
+    return result
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=6)
+    ap.add_argument("--skills", default="reference", choices=["reference", "hold"])
+    args = ap.parse_args()
+    result = measure(args.episodes, args.skills)
+    print(json.dumps({k: v for k, v in result.items() if not k.startswith("_")}))
 
 
 if __name__ == "__main__":

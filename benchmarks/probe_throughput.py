@@ -88,13 +88,9 @@ def _rate(n: int, seconds: float) -> float:
     return n / max(seconds, 1e-9)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--episodes", type=int, default=4, help="nominal episodes to branch from")
-    ap.add_argument("--skills", default="hold", choices=["hold", "reference"])
-    ap.add_argument("--backend", default="process", choices=["process", "ray"])
-    ap.add_argument("--repeats", type=int, default=3)
-    args = ap.parse_args()
+def measure(episodes: int = 4, skills: str = "hold", backend: str = "process", repeats: int = 3) -> dict[str, object]:
+    """Everything this script reports, as a dict (``python -m benchmarks`` calls this)."""
+    args = argparse.Namespace(episodes=episodes, skills=skills, backend=backend, repeats=repeats)
     cfg = _config(args.skills)
     worker = ProbeWorker(cfg.env, cfg.dicmap)
     jobs, naive = _jobs(cfg, worker, args.episodes)
@@ -128,7 +124,7 @@ def main() -> None:
 
             ray.shutdown()
     med = {k: float(np.median(v)) for k, v in rates.items()}
-    print(json.dumps({
+    return {
         "benchmark": "probe_throughput", "skills": args.skills, "backend": args.backend, "cpus": os.cpu_count(),
         "branches": len(jobs), "repeats": args.repeats,
         "naive_per_s": round(med["naive"], 2), "serial_per_s": round(med["serial"], 2),
@@ -136,7 +132,17 @@ def main() -> None:
         "two_vs_one": round(med["two"] / med["one"], 3), "serial_vs_naive": round(med["serial"] / med["naive"], 3),
         "naive_matches": bool(naive_ok), "pools_match": bool(pools_ok), "goal_two_vs_one": 1.8,
         "load_avg_1m": round(os.getloadavg()[0], 2),
-    }))
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=4, help="nominal episodes to branch from")
+    ap.add_argument("--skills", default="hold", choices=["hold", "reference"])
+    ap.add_argument("--backend", default="process", choices=["process", "ray"])
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    print(json.dumps(measure(args.episodes, args.skills, args.backend, args.repeats)))
 
 
 if __name__ == "__main__":
