@@ -140,10 +140,7 @@ def read_member_weights(weights_path: Path, content_hash: str, key: str) -> dict
     """The tensors of ``weights_path``, checked against ``content_hash`` (:func:`tensor_hash`)."""
     where = f"pool member {key}: weights file {weights_path}"
     blob = read_limited(weights_path, f"pool member {key}: weights file")
-    try:
-        tensors = load_tensors(blob, where)
-    except MemberFileError as exc:
-        raise MemberFileError(f"{where} is corrupt ({exc})") from None
+    tensors = load_tensors(blob, where)        # its error already names the member and the file
     actual = tensor_hash(tensors)
     if actual != content_hash:
         raise MemberFileError(f"pool member {key}: weights file {weights_path} is corrupt (content hash "

@@ -164,7 +164,11 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     if not p.is_file():
         raise ConfigError("", "config file not found", str(p))
     try:
-        data = yaml.safe_load(p.read_text())
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as err:
+        raise ConfigError("", f"not a UTF-8 text file (byte {err.start})", str(p)) from None
+    except OSError as err:
+        raise ConfigError("", f"cannot be read ({err.strerror or err})", str(p)) from None
     except yaml.YAMLError as err:
         line = getattr(getattr(err, "problem_mark", None), "line", None)
         where = f" (line {line + 1})" if line is not None else ""

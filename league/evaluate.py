@@ -24,6 +24,7 @@ from typing import Any
 
 from actors.rollout import Mixture, PolicyRef
 from actors.scripted import SCRIPTED, feint_decision
+from common.cli import OneLineParser
 from configs.loader import exit_on_config_error
 from configs.schema import RunConfig
 from league.metrics import episode_metrics
@@ -56,7 +57,7 @@ def choose(role: str, choice: str, pool: LocalPolicyPool, policies: Policies, me
 
 
 def _parse(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m league.evaluate", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m league.evaluate", description=__doc__.splitlines()[0])
     ap.add_argument("run_dir", help="a league run directory")
     ap.add_argument("--responder", default="latest", help="latest | ID | meta")
     ap.add_argument("--initiator", default="latest", help="latest | ID | meta | nominal | feint")
@@ -91,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         group = make_rollout_group(cfg, local=args.local)
         try:
             out = evaluate(cfg, pool, group, args)
-        except ValueError as err:            # a feint against skills that never kick
+        except (ValueError, PoolError) as err:    # a feint against skills that never kick; a corrupt member
             print(f"error: {err}", file=sys.stderr)
             return 2
         finally:

@@ -16,7 +16,6 @@ CLI::
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -26,6 +25,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from common.cli import OneLineParser
 
 FIGURES_DIR = "figures"
 TRAINING_DYNAMICS_PNG = "training_dynamics.png"
@@ -236,7 +237,7 @@ def load_metrics(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m league.figures RUN_DIR [--out PNG]``: draw the training-dynamics figure of a run."""
-    parser = argparse.ArgumentParser(prog="python -m league.figures", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python -m league.figures", description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", help="run directory holding metrics.jsonl")
     parser.add_argument("--out", help=f"output PNG (default RUN_DIR/{FIGURES_DIR}/{TRAINING_DYNAMICS_PNG})")
     args = parser.parse_args(argv)

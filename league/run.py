@@ -37,6 +37,7 @@ import numpy as np
 from actors.env import INIT_FRAME_DIM, RESP_FRAME_BASE_DIM
 from actors.rollout import ROLES, Mixture
 from actors.workers import WorkerFailure, WorkerGroup
+from common.cli import OneLineParser
 from configs.loader import ConfigError, dump, exit_on_config_error, load, to_dict
 from configs.schema import RunConfig
 from league.checkpoint import (
@@ -366,7 +367,7 @@ def build(cfg: RunConfig, run_dir: Path, local: bool) -> League:
 
 
 def parse(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m league.run", description="Train a PSRO league of penalty policies.")
+    ap = OneLineParser(prog="python -m league.run", description="Train a PSRO league of penalty policies.")
     ap.add_argument("--config", help="run config YAML (e.g. configs/default.yaml)")
     ap.add_argument("--local", action="store_true", help="run everything in this process (no Ray)")
     ap.add_argument("--run-dir", help="new run directory (default runs/league-<time>)")

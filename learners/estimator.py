@@ -23,7 +23,6 @@ keeps what was collected. Other entry points call :func:`main` with their own ``
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
 import sys
@@ -36,6 +35,7 @@ import safetensors.numpy
 import torch
 from torch import nn
 
+from common.cli import OneLineParser
 from configs import loader
 from configs.schema import LearnerConfig, RunConfig
 from learners.core import Estimator
@@ -264,7 +264,7 @@ def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> i
     ``collect(run_config, seed)`` supplies the data (nominal rollouts, from the game layer); ``--data``
     reads an ``.npz`` instead. Config errors exit 2 with one line, as everywhere.
     """
-    parser = argparse.ArgumentParser(prog="python -m learners.estimator",
+    parser = OneLineParser(prog="python -m learners.estimator",
                                      description="Train the base intent estimator f_ω and save it to a directory.")
     parser.add_argument("--config", required=True, help="run config YAML (learner.estimator_* and env.pitch used)")
     parser.add_argument("--out", required=True, help="output directory for estimator.safetensors/.json")
