@@ -19,6 +19,7 @@ Calling loop (any deploy process)::
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import time
@@ -37,6 +38,8 @@ PREFIX = "penalty"
 TARGETS = ("g1", "go2", "all")
 #: How many (key, sender) pairs the replay check remembers (oldest forgotten first).
 SEQ_MEMORY = 64
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -153,9 +156,17 @@ class Bridge(ABC):
         except DecodeError as exc:
             with self._lock:
                 self.rejected[exc.reason] += 1
-        except Exception:  # a receive path must never raise into the transport
+                first = self.rejected[exc.reason] == 1
+            if first:                                # one line per reason; later ones are only counted
+                log.warning("rejected a message on %s: %s (further %r rejections are counted in .rejected)",
+                            key_expr, exc, exc.reason)
+        except Exception as exc:  # a receive path must never raise into the transport
             with self._lock:
                 self.rejected["internal"] += 1
+                first = self.rejected["internal"] == 1
+            if first:
+                log.warning("receive path failed on %s: %s: %s (further failures are counted in .rejected)",
+                            key_expr, type(exc).__name__, exc)
 
     def poll(self, robot: str, channel: Channel) -> list[Delivery]:
         """Deliveries on a callback-less subscription since the last call, oldest first."""
