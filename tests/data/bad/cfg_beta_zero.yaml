@@ -1,0 +1,3 @@
+env:
+  launch:
+    beta: 0.0

@@ -1,0 +1,2 @@
+dicmap:
+  eta: 1.0

@@ -1,0 +1,2 @@
+dicmap:
+  branch_leads_s: [0.5]

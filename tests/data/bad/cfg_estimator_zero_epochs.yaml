@@ -1,0 +1,2 @@
+learner:
+  estimator_epochs: 0

@@ -1,0 +1,2 @@
+learner:
+  lr: .nan

@@ -1,0 +1,2 @@
+env:
+  estimator: /nonexistent/estimator-dir

@@ -1,0 +1,2 @@
+league:
+  iterations: -3

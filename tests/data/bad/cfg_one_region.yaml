@@ -1,0 +1,3 @@
+env:
+  pitch:
+    num_regions: 1

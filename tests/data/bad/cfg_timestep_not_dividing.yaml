@@ -1,0 +1,3 @@
+env:
+  timing:
+    physics_dt: 0.003

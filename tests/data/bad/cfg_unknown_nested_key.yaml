@@ -1,0 +1,2 @@
+learner:
+  lrr: 0.001

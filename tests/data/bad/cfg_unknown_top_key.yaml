@@ -1,0 +1,3 @@
+seed: 0
+leage:
+  iterations: 3

@@ -1,0 +1,3 @@
+learner:
+  lr: [0.001
+  epochs: 2
