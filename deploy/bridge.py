@@ -35,6 +35,8 @@ from deploy.messages import KIND, Channel
 from deploy.wire import DecodeError, Message, decode, encode
 
 PREFIX = "penalty"
+#: Liveliness tokens of the deploy processes: ``penalty/alive/<name>`` (``runner-go2``, ``robot-g1`` …).
+ALIVE = f"{PREFIX}/alive"
 TARGETS = ("g1", "go2", "all")
 #: How many (key, sender) pairs the replay check remembers (oldest forgotten first).
 SEQ_MEMORY = 64
@@ -282,6 +284,7 @@ class ZenohBridge(Bridge):
         self._closed = False
         self._publishers: dict[str, Any] = {}
         self._subscribers: list[Any] = []
+        self._tokens: list[Any] = []
 
     def _declare(self, key_expr: str, channel: Channel) -> None:
         keys = [key_expr]
@@ -317,6 +320,39 @@ class ZenohBridge(Bridge):
             raise RuntimeError("bridge is closed")
         self.publisher(key_expr, channel).put(data)
 
+    # ------------------------------------------------------------------------------- liveliness
+    def declare_alive(self, name: str) -> bool:
+        """Declare the liveliness token ``penalty/alive/<name>``: it exists while this session does, so peers
+        see it vanish when this process dies, however it dies. Returns False (and logs) where the session
+        refuses it (an access-control file that does not allow liveliness tokens)."""
+        try:
+            self._tokens.append(self.session.liveliness().declare_token(f"{ALIVE}/{name}"))
+            return True
+        except Exception as exc:  # zenoh.ZError
+            log.warning("cannot declare liveliness token %s/%s: %s", ALIVE, name, exc)
+            return False
+
+    def alive(self, timeout_s: float = 1.0) -> set[str]:
+        """Names of the liveliness tokens under ``penalty/alive/`` that are declared now (this session's too)."""
+        names = set()
+        for reply in self.session.liveliness().get(f"{ALIVE}/*", timeout=timeout_s):
+            if reply.ok is not None:
+                names.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+        return names
+
+    def watch_alive(self, callback: Callable[[str, bool], None]) -> None:
+        """Call ``callback(name, alive)`` for every token under ``penalty/alive/`` now and whenever one
+        appears (True) or disappears (False)."""
+        put = self._zenoh.SampleKind.PUT
+
+        def on_sample(sample: Any) -> None:
+            try:
+                callback(str(sample.key_expr).rsplit("/", 1)[-1], sample.kind == put)
+            except Exception:  # never raise into Zenoh's thread
+                log.exception("liveliness callback failed")
+
+        self._subscribers.append(self.session.liveliness().declare_subscriber(f"{ALIVE}/*", on_sample, history=True))
+
     def peers(self) -> list[str]:
         """Zenoh ids of the peers this session is connected to."""
         return [str(z) for z in self.session.info.peers_zid()]
@@ -348,7 +384,7 @@ class ZenohBridge(Bridge):
         if self._closed:
             return
         self._closed = True
-        for ent in [*self._subscribers, *self._publishers.values()]:
+        for ent in [*self._tokens, *self._subscribers, *self._publishers.values()]:
             try:
                 ent.undeclare()
             except Exception:  # already gone with the session
@@ -356,5 +392,5 @@ class ZenohBridge(Bridge):
         self.session.close()
 
 
-__all__ = ["Bridge", "Callback", "Delivery", "LocalBridge", "LocalBus", "PREFIX", "QOS", "SEQ_MEMORY", "TARGETS",
+__all__ = ["ALIVE", "Bridge", "Callback", "Delivery", "LocalBridge", "LocalBus", "PREFIX", "QOS", "SEQ_MEMORY", "TARGETS",
            "ZenohBridge", "key"]

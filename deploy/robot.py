@@ -99,6 +99,7 @@ def _endpoints(args: argparse.Namespace, env: EnvConfig) -> dict[str, RobotEndpo
             bridge = ZenohBridge(config)
         except Exception as exc:  # zenoh.ZError: endpoints in use, TLS files
             raise CliError(f"cannot open the Zenoh session of {robot} ({' '.join(str(exc).split())})") from None
+        bridge.declare_alive(f"robot-{robot}")
         handle = scene.g1 if robot == "g1" else scene.go2
         guard = RobotGuard(robot_facts(robot, env, handle), 1.0 / env.timing.control_hz,
                            EStopStore(Path(args.state_dir) / robot), separation)

@@ -245,6 +245,7 @@ def _main(args: argparse.Namespace) -> int:
         bridge = ZenohBridge(config)
     except Exception as exc:  # zenoh.ZError: endpoints, TLS files
         raise CliError(f"cannot open Zenoh session ({' '.join(str(exc).split())})") from None
+    bridge.declare_alive(f"runner-{args.robot}")          # peers see it vanish however this process ends
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
