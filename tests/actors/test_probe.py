@@ -137,16 +137,14 @@ def test_ray_actor_matches_in_process(worker, nominal, cfg):
 
 @pytest.mark.slow
 def test_reference_skills_branch_exactly():
-    """With the model-based skills (when present): repeat branches are identical and the nominal command
-    reproduces the nominal end state, in a second worker too (restore into an env that never ran it)."""
-    pytest.importorskip("swbc.shooting")
-    pytest.importorskip("swbc.saving")
+    """With the model-based skills: repeat branches are identical and the nominal command reproduces the
+    nominal end state, in a second worker too (restore into an env that never ran it). The reference
+    shooter hits on every seed it is checked on, so a missed kick here is a failure, not a skip."""
     cfg = load(RunConfig)
     worker = ProbeWorker(cfg.env, cfg.dicmap)
     ep = worker.run(NominalJob(0, seed=3, region=0, before_leads=(0.5,)))
     st = ep.before(0.5)
-    if st is None:
-        pytest.skip(f"the reference shooter made no contact (outcome {ep.result.outcome})")
+    assert st is not None, f"the reference shooter made no contact (outcome {ep.result.outcome})"
     probe = probe_plan(cfg.dicmap)
     same = BranchJob("same", st.snapshot, Plan.constant(ShooterCommand(CENTERS[0])), probe)
     other = BranchJob("other", st.snapshot, Plan.constant(ShooterCommand(CENTERS[1])), probe)
