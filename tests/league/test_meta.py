@@ -141,3 +141,40 @@ def test_simplex_projection() -> None:
     np.testing.assert_allclose(x, [0.6, 0.4, 0.0])
     y = project_to_simplex(np.array([2.0, -1.0]), floor=0.1)
     np.testing.assert_allclose(y, [0.9, 0.1])
+
+
+# ---- what mutation testing left unchecked (docs/MUTATION.md)
+def test_an_unplayed_cell_is_an_even_save_rate() -> None:
+    assert prepare_payoffs(np.array([[np.nan]]))[0, 0] == 0.5
+
+
+def test_mixtures_are_renormalised_exactly_and_name_their_role() -> None:
+    s = MetaStrategy(initiator=np.array([0.5, 0.5 + 5e-7]), responder=np.array([1.0 - 5e-7]))
+    assert abs(s.initiator.sum() - 1.0) < 1e-15 and abs(s.responder.sum() - 1.0) < 1e-15
+    assert isinstance(s.responder, np.ndarray) and not s.responder.flags.writeable
+    for bad, what in (([[0.5, 0.5]], "non-empty 1-D"), ([], "non-empty 1-D"), ([np.nan, 1.0], "finite"),
+                      ([1.5, -0.5], "non-negative"), ([0.5, 0.4], "sum to 1")):
+        with pytest.raises(ValueError, match=rf"^responder mixture must .*{what}"):
+            MetaStrategy(initiator=np.array([1.0]), responder=np.array(bad, dtype=float))
+        with pytest.raises(ValueError, match=r"^initiator mixture"):
+            MetaStrategy(initiator=np.array(bad, dtype=float), responder=np.array([1.0]))
+
+
+def test_meta_strategy_fields_cannot_be_rebound() -> None:
+    s = MetaStrategy(initiator=np.array([1.0]), responder=np.array([1.0]))
+    with pytest.raises(AttributeError):
+        s.initiator = np.array([1.0])  # type: ignore[misc]
+
+
+def test_payoff_matrices_without_rows_or_columns_are_refused() -> None:
+    for shape in ((0, 2), (2, 0)):
+        with pytest.raises(ValueError, match=r"^payoff matrix must be 2-D with at least one row and column"):
+            prepare_payoffs(np.zeros(shape))
+    with pytest.raises(ValueError, match=r"^payoff matrix holds an infinite value$"):
+        prepare_payoffs(np.array([[0.5, -np.inf]]))
+
+
+def test_nash_strategies_sum_to_one_exactly() -> None:
+    for p in (PENNIES, INTERIOR, RPS, np.array([[0.3, 0.9, 0.1], [0.8, 0.2, 0.6]])):
+        s = nash(p)
+        assert abs(s.initiator.sum() - 1.0) < 1e-12 and abs(s.responder.sum() - 1.0) < 1e-12
