@@ -123,3 +123,40 @@ def test_nan_and_out_of_range_commands_never_reach_the_motors(tmp_path):
         f = g.facts
         assert np.all(np.isfinite(out.values()))
         assert np.all((out.q >= f.lower) & (out.q <= f.upper)) and np.all(np.abs(out.tau) <= f.torque)
+
+
+# ---- what mutation testing left unchecked (docs/MUTATION.md)
+def test_separation_is_measured_between_the_bases_in_the_plane():
+    z = SeparationZone(1.0)
+    assert z.violated(np.array([3.0, 2.0, 0.3]), np.array([3.5, 2.0, 0.3]))         # 0.5 m apart, far from 0
+    assert not z.violated(np.array([3.0, 2.0, 0.3]), np.array([4.5, 2.0, 0.3]))
+    assert not z.violated(np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 5.0]))     # exactly 1 m: allowed
+    assert z.violated(np.array([0.0, 0.0, 0.0]), np.array([1.0 - 1e-9, 0.0, 0.0]))
+    assert SeparationZone().min_distance_m == 1.0
+    with pytest.raises(AttributeError):
+        z.min_distance_m = 0.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.02, float("inf"), float("nan")])
+def test_control_period_must_be_positive_and_finite(tmp_path, dt):
+    with pytest.raises(ValueError, match=r"^control_dt must be > 0"):
+        RobotGuard(JointFacts.for_robot("go2"), dt, EStopStore(tmp_path))
+
+
+def test_state_check_margins_are_half_a_radian_and_three_times_the_speed(tmp_path):
+    g = _guard(tmp_path)
+    f = g.facts
+    for q_off, dq_factor, ok in ((0.45, 0.0, True), (0.55, 0.0, False), (0.0, 2.9, True), (0.0, 3.1, False)):
+        q = f.stand.copy()
+        q[0] = f.upper[0] + q_off
+        dq = np.zeros(12)
+        dq[1] = dq_factor * f.velocity[1]
+        assert g.state_ok(q, dq) is ok, (q_off, dq_factor)
+
+
+def test_armed_before_any_command_damps_without_error_and_counters_start_at_zero(tmp_path):
+    g = _guard(tmp_path)
+    assert (g.clamped, g.trips, g.stale_offers, g.last_fresh_time) == (0, 0, 0, -np.inf)
+    g.arm(0.0)
+    out = _out(g, 0.0)
+    assert out.flags & StateFlag.DAMPING and out.reason == Reason.NONE and np.all(out.command.kp == 0)
