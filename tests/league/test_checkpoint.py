@@ -129,3 +129,56 @@ def test_atomic_write_helpers(tmp_path: Path) -> None:
         atomic_write_json(target, {"x": float("nan")})
     assert target.read_bytes() == b"replaced"  # a failed write leaves the old file
     assert sorted(p.name for p in target.parent.iterdir()) == ["summary.json"]
+
+
+# ---- what mutation testing left unchecked (docs/MUTATION.md)
+def _hand_made(run_dir: Path, name: str, files: dict[str, bytes], iteration: int | None = None) -> Path:
+    """A checkpoint laid out by hand as the on-disk format says (what an earlier version wrote)."""
+    import hashlib
+
+    d = run_dir / "checkpoints" / name
+    d.mkdir(parents=True)
+    for n, data in files.items():
+        (d / n).write_bytes(data)
+    entries = {n: {"sha256": hashlib.sha256(b).hexdigest(), "size": len(b)} for n, b in files.items()}
+    it = int(name[5:]) if iteration is None else iteration
+    (d / "MANIFEST.json").write_text(json.dumps({"format": 1, "iteration": it, "created": 0.0, "files": entries}))
+    return d
+
+
+def test_a_checkpoint_in_the_documented_on_disk_format_loads(tmp_path):
+    d = _hand_made(tmp_path, "ckpt-000007", {"a.bin": b"\x01\x02"})
+    assert latest_checkpoint(tmp_path) == d and load_checkpoint(d) == {"a.bin": b"\x01\x02"}
+    assert checkpoint_iteration(d) == 7
+    saved = save_checkpoint(tmp_path, 8, {"a.bin": b"x"})
+    assert saved.name == "ckpt-000008" and (saved / "MANIFEST.json").is_file() and MANIFEST == "MANIFEST.json"
+    assert json.loads((saved / "MANIFEST.json").read_text())["format"] == 1
+
+
+def test_directories_that_are_not_named_like_checkpoints_are_ignored(tmp_path):
+    _hand_made(tmp_path, "ckpt-000003", {"a.bin": b"3"})
+    for odd in ("ckpt-9", "ckpt-000009x", "xckpt-000009", "ckpt-000009.tmp"):     # complete, but misnamed
+        _hand_made(tmp_path, odd, {"a.bin": b"9"}, iteration=9)
+    assert latest_checkpoint(tmp_path).name == "ckpt-000003"
+
+
+@pytest.mark.parametrize("name", ["a\\b", "a//b", "a/./b", "./a", "a/../b", "", "/abs", "MANIFEST.json"])
+def test_unsafe_file_names_are_refused_with_the_rule(tmp_path, name):
+    with pytest.raises(ValueError, match=r"must be a relative POSIX path without '\.', '\.\.' or empty parts, "
+                                         r"and not MANIFEST\.json"):
+        save_checkpoint(tmp_path, 1, {name: b"x"})
+    assert not (tmp_path / "checkpoints").exists() or not any((tmp_path / "checkpoints").iterdir())
+
+
+def test_iteration_zero_and_keep_last_one_are_allowed_and_bad_values_are_named(tmp_path):
+    run = tmp_path / "deep" / "run"                               # parents do not exist yet
+    assert save_checkpoint(run, 0, {"a.bin": b"0"}).name == "ckpt-000000"
+    save_checkpoint(run, 1, {"a.bin": b"1"}, keep_last=1)
+    assert [p.name for p in (run / "checkpoints").iterdir()] == ["ckpt-000001"]
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match=rf"^checkpoint iteration must be an int >= 0, got {bad!r}$"):
+            save_checkpoint(run, bad, {"a.bin": b"x"})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^keep_last must be >= 1, got 0$"):
+        save_checkpoint(run, 2, {"a.bin": b"x"}, keep_last=0)
+    with pytest.raises(TypeError, match=r"^checkpoint file 'a.bin' must be bytes, got str$"):
+        save_checkpoint(run, 2, {"a.bin": "x"})  # type: ignore[dict-item]
