@@ -6,6 +6,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import subprocess
 import sys
 import tarfile
@@ -327,3 +328,36 @@ def test_cli_subprocess_exit_code_on_tampered_bundle(make_bundle, keys):
                            "--pubkey", str(keys.public)], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "tampered" in proc.stderr
+
+
+# ---- what mutation testing left unchecked (docs/MUTATION.md)
+def test_members_written_with_a_dot_slash_prefix_are_the_same_files(make_bundle, keys):
+    files = _files(make_bundle())
+    b = _verify(_tar([(f"./{n}", data) for n, data in files.items()]), keys)
+    assert b.files == files
+
+
+def test_tar_refusals_name_the_member_and_what_is_wrong(make_bundle, keys):
+    files = _files(make_bundle())
+    where = "bundle (received)"
+    with pytest.raises(BundleError, match=rf"^{re.escape(where)}: unexpected member '\.\./evil\.sh' \(a bundle "
+                                          rf"holds only {re.escape(', '.join(E.BUNDLE_FILES))}\)$"):
+        _verify(_tar([*files.items(), ("../evil.sh", b"x")]), keys)
+    entries = list(files.items())
+    with pytest.raises(BundleError, match=rf"^{re.escape(where)}: {re.escape(entries[0][0])} appears twice$"):
+        _verify(_tar([entries[0], *entries]), keys)
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w") as tar:
+        link = tarfile.TarInfo(E.WEIGHTS_FILE)
+        link.type, link.linkname = tarfile.SYMTYPE, "/etc/passwd"
+        tar.addfile(link)
+    with pytest.raises(BundleError, match=rf"^{re.escape(where)}: {re.escape(E.WEIGHTS_FILE)} is not a regular file$"):
+        V.read_bundle_files(buf.getvalue())
+
+
+def test_a_member_of_exactly_the_size_limit_is_not_refused_for_its_size(make_bundle):
+    files = _files(make_bundle())
+    data = _tar([(E.WEIGHTS_FILE, b"\0" * V.MAX_FILE_BYTES), (E.MANIFEST_FILE, files[E.MANIFEST_FILE]),
+                 (E.SIGNATURE_FILE, files[E.SIGNATURE_FILE])])
+    got, _ = V.read_bundle_files(data)
+    assert len(got[E.WEIGHTS_FILE]) == V.MAX_FILE_BYTES
