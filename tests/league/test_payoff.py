@@ -110,14 +110,14 @@ def test_add_returns_the_new_index_and_appends_after_existing_members() -> None:
 
 def test_negative_member_counts_are_refused_one_at_a_time() -> None:
     for shape in ((-1, 0), (0, -1)):
-        with pytest.raises(ValueError, match=r"member counts must be >= 0"):
+        with pytest.raises(ValueError, match=r"^member counts must be >= 0, got \("):
             PayoffTable(*shape)
 
 
 def test_cells_just_outside_the_table_and_negative_indices_are_refused() -> None:
     t = PayoffTable(2, 3)
     for i, j in ((2, 0), (0, 3), (-1, 0), (0, -1)):
-        with pytest.raises(IndexError, match=rf"cell \({i}, {j}\) is outside the 2x3 table"):
+        with pytest.raises(IndexError, match=rf"^PayoffTable.record: cell \({i}, {j}\) is outside the 2x3 table$"):
             t.record(i, j, saved=0, n=1)
     assert t.episodes().sum() == 0
 
@@ -130,9 +130,9 @@ def test_record_names_the_argument_that_is_not_an_int(name) -> None:
 
 
 def test_bad_counts_are_named() -> None:
-    with pytest.raises(ValueError, match=r"need n >= 1 and 0 <= saved <= n, got saved=3, n=2"):
+    with pytest.raises(ValueError, match=r"^PayoffTable.record: need n >= 1 and 0 <= saved <= n, got saved=3, n=2$"):
         PayoffTable(1, 1).record(0, 0, saved=3, n=2)
-    with pytest.raises(ValueError, match=r"role must be one of \('initiator', 'responder'\), got 'keeper'"):
+    with pytest.raises(ValueError, match=r"^role must be one of \('initiator', 'responder'\), got 'keeper'$"):
         PayoffTable().add("keeper")  # type: ignore[arg-type]
 
 
@@ -158,5 +158,5 @@ def test_a_checkpoint_blob_of_format_1_still_loads_and_float_counts_do_not() -> 
     blob = {"format": 1, "shape": [1, 2], "saves": [[1, 0]], "episodes": [[2, 0]]}
     t = PayoffTable.from_dict(blob)
     assert t.saves().tolist() == [[1, 0]] and t.to_dict() == blob
-    with pytest.raises(ValueError, match=r"counts must be integers"):
+    with pytest.raises(ValueError, match=r"blob: counts must be integers, got dtype float64$"):
         PayoffTable.from_dict({**blob, "saves": [[1.5, 0.0]]})
