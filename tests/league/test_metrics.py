@@ -48,10 +48,11 @@ def test_wait_and_read_shares():
 
 def _result(y: float, vy: float, side: int) -> EpisodeResult:
     base = EpisodeResult(seed=0, beta=0.8, outcome="goal", side=side, crossing_y=0.0, crossing_z=0.1,
-                         ball_speed=8.0, contact_speed=3.0, t_contact=2.2, t_cross=3.2, t_block=math.nan,
-                         sim_steps=1, decisions=1, switches=0, keeper_fell=False, keeper_contact_y=0.0,
-                         keeper_contact_vy=0.0, assist_impulse_g1=0.0, assist_impulse_go2=0.0,
-                         assist_angular_impulse_g1=0.0, assist_angular_impulse_go2=0.0, max_torque_ratio=0.0)
+                         ball_speed=8.0, contact_speed=3.0, launch_yaw=0.0, t_contact=2.2, t_cross=3.2,
+                         t_block=math.nan, sim_steps=1, decisions=1, switches=0, keeper_fell=False,
+                         keeper_contact_y=0.0, keeper_contact_vy=0.0, assist_impulse_g1=0.0, assist_impulse_go2=0.0,
+                         assist_angular_impulse_g1=0.0, assist_angular_impulse_go2=0.0, max_speed_ratio_g1=0.0,
+                         max_speed_ratio_go2=0.0, envelope_share_g1=0.0, envelope_share_go2=0.0)
     return replace(base, keeper_contact_y=y, keeper_contact_vy=vy)
 
 
