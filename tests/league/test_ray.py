@@ -97,8 +97,15 @@ def _stop_cluster(port: int) -> None:
             except ProcessLookupError:
                 pass
         if not victims:
-            return
+            break
         time.sleep(0.5)
+    # ray stop's other half: the address file `ray.init(address="auto")` reads must not name a dead cluster.
+    current = Path("/tmp/ray/ray_current_cluster")
+    try:
+        if current.read_text().strip().endswith(f":{port}"):
+            current.unlink()
+    except OSError:
+        pass
 
 
 def _final_state(d: Path) -> dict:
