@@ -237,7 +237,29 @@ def checkpoint_iteration(path: str | os.PathLike[str]) -> int:
     return int(_read_manifest(Path(path), deep=False)[0]["iteration"])
 
 
+def run_arrays(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """Every array a run ends with: both learners' tensors from its newest checkpoint (``role/name``) and
+    every pool member's (``pool/member/name``), as numpy arrays — what "two runs ended in the same place"
+    compares. ValueError if the run has no checkpoint."""
+    import safetensors.numpy
+
+    run_dir = Path(run_dir)
+    latest = latest_checkpoint(run_dir)
+    if latest is None:
+        raise ValueError(f"{run_dir}: no checkpoint")
+    files = load_checkpoint(latest)
+    out: dict[str, Any] = {}
+    for role in ("initiator", "responder"):
+        for k, v in safetensors.numpy.load(files[f"learner-{role}.safetensors"]).items():
+            out[f"{role}/{k}"] = v
+    for p in sorted((run_dir / "pool").glob("*.safetensors")):
+        for k, v in safetensors.numpy.load(p.read_bytes()).items():
+            out[f"pool/{p.stem}/{k}"] = v
+    return out
+
+
 __all__ = [
+    "run_arrays",
     "CHECKPOINTS_DIR", "MANIFEST", "CheckpointError", "atomic_write_bytes", "atomic_write_json",
     "checkpoint_iteration", "checkpoint_name", "fsync_dir", "latest_checkpoint", "load_checkpoint",
     "save_checkpoint", "sha256_bytes",

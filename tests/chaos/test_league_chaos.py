@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from league.checkpoint import run_arrays
+
 pytestmark = [pytest.mark.chaos, pytest.mark.timeout(540)]   # minutes longer on a loaded machine
 REPO = Path(__file__).resolve().parents[2]
 SEED = int(os.environ.get("CHAOS_SEED", "13"))
@@ -99,20 +101,6 @@ def test_rollout_workers_killed_on_ray_are_replaced_and_their_episodes_counted(t
     assert not now & set(killed)                                    # fresh workers took over
 
 
-def _final_state(d: Path) -> dict[str, np.ndarray]:
-    import safetensors.numpy
-
-    from league.checkpoint import latest_checkpoint, load_checkpoint
-
-    files = load_checkpoint(latest_checkpoint(d))
-    out = {}
-    for role in ("initiator", "responder"):
-        for k, v in safetensors.numpy.load(files[f"learner-{role}.safetensors"]).items():
-            out[f"{role}/{k}"] = v
-    for p in sorted((d / "pool").glob("*.safetensors")):
-        for k, v in safetensors.numpy.load(p.read_bytes()).items():
-            out[f"pool/{p.stem}/{k}"] = v
-    return out
 
 
 def test_run_killed_at_random_moments_resumes_from_complete_checkpoints_to_the_uninterrupted_pool(tmp_path):
@@ -162,7 +150,7 @@ def test_run_killed_at_random_moments_resumes_from_complete_checkpoints_to_the_u
         args = ("--resume", str(b), "--local")
     assert proc.returncode == 0, f"seed {SEED + 1}, moments {moments}: {err[-3000:]}"
     assert len(resumes) >= 2, f"seed {SEED + 1}, moments {moments}: the run finished before the kills"
-    sa, sb = _final_state(a), _final_state(b)
+    sa, sb = run_arrays(a), run_arrays(b)
     assert sa.keys() == sb.keys()
     for k in sa:
         assert np.array_equal(sa[k], sb[k]), (k, SEED + 1, moments)

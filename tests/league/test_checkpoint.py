@@ -182,3 +182,10 @@ def test_iteration_zero_and_keep_last_one_are_allowed_and_bad_values_are_named(t
         save_checkpoint(run, 2, {"a.bin": b"x"}, keep_last=0)
     with pytest.raises(TypeError, match=r"^checkpoint file 'a.bin' must be bytes, got str$"):
         save_checkpoint(run, 2, {"a.bin": "x"})  # type: ignore[dict-item]
+
+
+def test_run_arrays_refuses_a_run_without_checkpoint(tmp_path):
+    from league.checkpoint import run_arrays
+
+    with pytest.raises(ValueError, match="no checkpoint"):
+        run_arrays(tmp_path)

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from league.checkpoint import run_arrays
+
 pytestmark = pytest.mark.slow
 FAST = ["env.skills.shooter=hold", "env.skills.keeper=hold", "env.timing.max_episode_s=1.0",
         "league.record_eval=0"]
@@ -108,21 +110,6 @@ def _stop_cluster(port: int) -> None:
         pass
 
 
-def _final_state(d: Path) -> dict:
-    import numpy as np  # noqa: F401 - arrays compared below
-    import safetensors.numpy
-
-    from league.checkpoint import latest_checkpoint, load_checkpoint
-
-    files = load_checkpoint(latest_checkpoint(d))
-    out = {}
-    for role in ("initiator", "responder"):
-        for k, v in safetensors.numpy.load(files[f"learner-{role}.safetensors"]).items():
-            out[f"{role}/{k}"] = v
-    for p in sorted((d / "pool").glob("*.safetensors")):
-        for k, v in safetensors.numpy.load(p.read_bytes()).items():
-            out[f"pool/{p.stem}/{k}"] = v
-    return out
 
 
 def test_learners_as_actors_resume_bitwise_and_match_the_driver_placement(tmp_path):
@@ -144,7 +131,7 @@ def test_learners_as_actors_resume_bitwise_and_match_the_driver_placement(tmp_pa
     league(*smoke, "--run-dir", str(b), "--stop-after", "1", *common, "learner.placement=actor")
     league("--resume", str(b))
     league(*smoke, "--run-dir", str(c), "--local", *common)
-    sa, sb, sc = _final_state(a), _final_state(b), _final_state(c)
+    sa, sb, sc = run_arrays(a), run_arrays(b), run_arrays(c)
     assert sa.keys() == sb.keys() == sc.keys()
     for k in sa:
         assert np.array_equal(sa[k], sb[k]), k

@@ -3,13 +3,11 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-import safetensors.numpy
 
-from league.checkpoint import latest_checkpoint, load_checkpoint
+from league.checkpoint import run_arrays
 
 FAST = ["env.skills.shooter=hold", "env.skills.keeper=hold", "env.timing.max_episode_s=1.0",
         "league.record_eval=0"]
@@ -64,16 +62,6 @@ def test_local_run_writes_the_run_directory(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def _final_state(d: Path) -> dict[str, np.ndarray]:
-    files = load_checkpoint(latest_checkpoint(d))
-    out = {}
-    for role in ("initiator", "responder"):
-        for k, v in safetensors.numpy.load(files[f"learner-{role}.safetensors"]).items():
-            out[f"{role}/{k}"] = v
-    for p in sorted((d / "pool").glob("*.safetensors")):
-        for k, v in safetensors.numpy.load(p.read_bytes()).items():
-            out[f"pool/{p.stem}/{k}"] = v
-    return out
 
 
 def test_split_run_is_bitwise_identical(tmp_path):
@@ -83,7 +71,7 @@ def test_split_run_is_bitwise_identical(tmp_path):
     assert p1.returncode == 0, p1.stderr
     p2 = run("--resume", str(b), "--local")
     assert p2.returncode == 0, p2.stderr
-    sa, sb = _final_state(a), _final_state(b)
+    sa, sb = run_arrays(a), run_arrays(b)
     assert sa.keys() == sb.keys()
     for k in sa:
         assert np.array_equal(sa[k], sb[k]), k
