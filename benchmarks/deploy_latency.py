@@ -10,7 +10,7 @@ Prints one JSON object; every figure is measured in this run against real proces
   state key; p50 / p99 / mean of the round trip, over TCP and over mutual TLS with the shipped access
   control (``tls_over_tcp_p50`` is their ratio).
 * ``obs_to_cmd_us``: a real runner process (``python -m deploy.runner``, responder bundle of the default env:
-  8 × 27 history, numpy MLP) gets observation frames; the time from this process's put to the arrival of
+  8-frame history in the env's layout, numpy MLP) gets observation frames; the time from this process's put to the arrival of
   the command that carries the frame's sequence number (two transport legs plus the runner's checks,
   inference and gate). ``runner_decide_us``: the runner's own arrival → send time, from its status line
   (the "leaves within 2 ms of its arrival" figure).
@@ -174,13 +174,14 @@ def one_runner(work: Path, robot: str, bundle: Path, pub: Path, n_frames: int, n
     from deploy.zenoh_config import ZenohOptions, build_config
 
     store = work / f"store-{robot}"
-    BundleStore(store, robot=robot).install(bundle, load_public_key(pub))
+    st = BundleStore(store, robot=robot)
+    st.install(bundle, load_public_key(pub))
+    frame_dim = st.load_installed(load_public_key(pub)).manifest.obs.frame_dim     # the bundle's own layout
     port = free_port()
     proc = Proc(f"runner {robot}", ["deploy.runner", "--robot", robot, "--pubkey", str(pub), "--store", str(store),
                                     "--listen", f"tcp/127.0.0.1:{port}", "--status-period", "3600"])
     answers = Answers()
     rng = np.random.default_rng(0)
-    frame_dim = 27 if robot == "go2" else 20
     state = _start_state(robot)
     try:
         proc.wait_line("ready", 120)

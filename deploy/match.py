@@ -164,7 +164,9 @@ class Match:
             envs[robot] = self.verified[robot].manifest.env
         if envs["g1"] != envs["go2"]:
             raise BundleError("the two bundles were made for different env configs; a match needs one world")
-        dump(RunConfig(env=envs["go2"]), self.work / "world.yaml")
+        world_cfg = RunConfig(env=envs["go2"])
+        check_layouts(self.verified, world_cfg)
+        dump(world_cfg, self.work / "world.yaml")
         if self.tls:
             self._prepare_tls()
         world = ["deploy.robot", "--backend", "sim", "--robot", "g1", "--robot", "go2",
@@ -214,6 +216,20 @@ class Match:
                 self.procs[name].stop()
 
 
+def check_layouts(verified: dict[str, Bundle], cfg: RunConfig) -> None:
+    """Refuse bundles whose observation frames are not the ones this world sends (every frame would be
+    refused as ``wrong_dim`` and every decision answered late)."""
+    from league.run import policy_specs
+
+    specs = policy_specs(cfg)
+    for robot, role in (("g1", "initiator"), ("go2", "responder")):
+        obs = verified[robot].manifest.obs
+        want = specs[role].obs_shape
+        if (obs.history_len, obs.frame_dim) != want:
+            raise BundleError(f"{robot}'s bundle reads {obs.history_len}x{obs.frame_dim} observation histories; "
+                              f"this world sends {want[0]}x{want[1]} (re-export it from a pool trained on this env)")
+
+
 def _num(v: Any) -> float | None:
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
@@ -253,13 +269,17 @@ def demo_bundles(work: Path, seed: int) -> tuple[dict[str, Path], Path]:
     from deploy.keys import generate_keypair, load_private_key
     from league.pool import LocalPolicyPool
 
-    env = RunConfig().env
+    from league.run import policy_specs
+
+    cfg = RunConfig()
+    env = cfg.env
     pool = LocalPolicyPool(work / "pool")
     rng = np.random.default_rng(seed)
-    h, k = env.timing.history_len, env.pitch.num_regions
+    specs = policy_specs(cfg)          # the env's own frame layout (a stale width is refused as wrong_dim)
     pair = generate_keypair(work / "keys", passphrase=None)
     out: dict[str, Path] = {}
-    for robot, role, frame, n_act in (("g1", "initiator", 20, k), ("go2", "responder", 27, k + 1)):
+    for robot, role in (("g1", "initiator"), ("go2", "responder")):
+        (h, frame), n_act = specs[role].obs_shape, specs[role].n_actions
         dims = [h * frame, 32, n_act]
         tensors = {}
         for i, (a, b) in enumerate(zip(dims[:-1], dims[1:], strict=True)):

@@ -67,3 +67,25 @@ def test_sigkill_runner_mid_episode_damps_its_robot_within_two_control_periods(t
     assert go2["first_damping_time"] - go2["last_fresh_time"] <= 2 * dt + 1e-9
     assert go2["first_damping_time"] - go2["last_fresh_time"] >= 2 * dt - 1e-9     # not sooner: one late tick holds
     assert g1["damping_ticks"] == 0, g1                      # the other robot's runner is alive
+
+
+def test_bundles_reading_another_frame_width_are_refused_before_the_match():
+    from types import SimpleNamespace
+
+    from configs.schema import RunConfig
+    from deploy.manifest import BundleError
+    from deploy.match import check_layouts
+    from league.run import policy_specs
+
+    cfg = RunConfig()
+    specs = policy_specs(cfg)
+
+    def fake(role, dim_change=0):
+        h, d = specs[role].obs_shape
+        return SimpleNamespace(manifest=SimpleNamespace(obs=SimpleNamespace(history_len=h, frame_dim=d + dim_change)))
+
+    check_layouts({"g1": fake("initiator"), "go2": fake("responder")}, cfg)      # the env's layout passes
+    with pytest.raises(BundleError, match="go2's bundle reads"):
+        check_layouts({"g1": fake("initiator"), "go2": fake("responder", -3)}, cfg)
+    with pytest.raises(BundleError, match="g1's bundle reads"):
+        check_layouts({"g1": fake("initiator", -1), "go2": fake("responder")}, cfg)
