@@ -312,7 +312,8 @@ class WorkersConfig:
     num_workers: int = _f(1, "rollout workers")
     envs_per_worker: int = _f(1, "PenaltyEnv instances per worker")
     cpus_per_worker: float = _f(1.0, "Ray CPUs reserved per worker")
-    ray_address: str = _f("auto", "Ray address: auto (connect if a cluster is up, else start local) or host:port")
+    ray_address: str = _f("auto", "Ray address: auto (connect if a cluster is up, else start local), local (always a "
+                          "private instance, never joining a cluster already on this machine) or host:port")
     max_restarts: int = _f(3, "restarts allowed per worker before the run fails")
 
     def __post_init__(self) -> None:

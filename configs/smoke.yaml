@@ -22,6 +22,7 @@ league:
   exploit_episodes: 2
 workers:
   num_workers: 1
+  ray_address: local        # a private Ray instance: tests never join a cluster already on the machine
   envs_per_worker: 2
 logging:
   wandb: disabled

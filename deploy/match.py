@@ -268,7 +268,6 @@ def demo_bundles(work: Path, seed: int) -> tuple[dict[str, Path], Path]:
     from deploy.export import export_bundle, read_pool_member
     from deploy.keys import generate_keypair, load_private_key
     from league.pool import LocalPolicyPool
-
     from league.run import policy_specs
 
     cfg = RunConfig()

@@ -76,7 +76,8 @@ def _use_cluster_token() -> None:
 
 
 def connect_ray(cfg: RunConfig) -> str:
-    """Connect to the configured Ray cluster (``auto``: a running one if any, else start a local one).
+    """Connect to the configured Ray cluster (``auto``: a running one if any, else start a local one;
+    ``local``: always a private instance, whatever else runs on this machine).
 
     Returns a one-line description. An explicit address that does not answer is a :class:`ConfigError`.
     """
@@ -86,19 +87,20 @@ def connect_ray(cfg: RunConfig) -> str:
     address = cfg.workers.ray_address
     if ray.is_initialized():
         return "ray: already initialised"
-    if address != "auto":
+    if address not in ("auto", "local"):
         target = address.removeprefix("ray://")
         if ":" not in target or not _answers(target):
             raise ConfigError("workers.ray_address", f"no Ray cluster answers at {address!r}", "<run>")
         ray.init(address=address, log_to_driver=False, configure_logging=False, runtime_env=ray_runtime_env())
         return f"ray: connected to {address}"
-    try:
-        ray.init(address="auto", log_to_driver=False, configure_logging=False, runtime_env=ray_runtime_env())
-        return "ray: connected to the running cluster"
-    except (ConnectionError, RuntimeError, ValueError):
-        pass
+    if address == "auto":
+        try:
+            ray.init(address="auto", log_to_driver=False, configure_logging=False, runtime_env=ray_runtime_env())
+            return "ray: connected to the running cluster"
+        except (ConnectionError, RuntimeError, ValueError):
+            pass
     cpus = max(2, int(cfg.workers.num_workers * cfg.workers.cpus_per_worker) + 1)
-    ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False, configure_logging=False,
+    ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False, configure_logging=False,
              _node_ip_address="127.0.0.1", runtime_env=ray_runtime_env())
     return f"ray: started a local instance with {cpus} CPUs"
 

@@ -54,7 +54,8 @@ def test_sigkill_of_a_worker_is_survived_and_counted(tmp_path):
 
 def test_connects_to_a_running_cluster(tmp_path):
     """A cluster started elsewhere (another directory, no PYTHONPATH) still runs this checkout's code on its
-    workers: league.run checks that they import the project from where the driver does."""
+    workers: league.run checks that they import the project from where the driver does. ``auto`` joins it;
+    ``local`` starts a private instance beside it."""
     port = _free_port()
     env = {**os.environ, "RAY_ADDRESS": ""}
     env.pop("PYTHONPATH", None)
@@ -70,10 +71,17 @@ def test_connects_to_a_running_cluster(tmp_path):
         assert proc.returncode == 0, proc.stderr
         assert f"connected to 127.0.0.1:{port}" in proc.stdout
         auto = subprocess.run([sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml",
-                               "--run-dir", str(tmp_path / "auto"), "league.iterations=1", *FAST],
+                               "--run-dir", str(tmp_path / "auto"), "league.iterations=1",
+                               "workers.ray_address=auto", *FAST],
                               capture_output=True, text=True, timeout=300, env=env)
         assert auto.returncode == 0, auto.stderr
         assert "connected to the running cluster" in auto.stdout
+        # `local` (the smoke config's, so tests never land on someone's cluster) ignores the running one
+        private = subprocess.run([sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml",
+                                  "--run-dir", str(tmp_path / "private"), "league.iterations=1", *FAST],
+                                 capture_output=True, text=True, timeout=300, env=env)
+        assert private.returncode == 0, private.stderr
+        assert "started a local instance" in private.stdout and "connected" not in private.stdout
     finally:
         _stop_cluster(port)
 
