@@ -88,6 +88,7 @@ class DecisionRecord:
     kick_foot: np.ndarray
     go2_base: np.ndarray
     y_hat: np.ndarray | None
+    qpos: np.ndarray | None = None     # the whole world's generalized positions, when ``env.record_qpos``
 
 
 @dataclass
@@ -222,6 +223,8 @@ class PenaltyEnv(ParallelEnv):
         self._weight = {"g1": self.scene.g1.total_mass * 9.81, "go2": self.scene.go2.total_mass * 9.81}
         self.rng = np.random.default_rng(0)
         self.state = EpisodeState()
+        #: Keep the whole ``qpos`` in every decision record (recordings that can be re-rendered); off in training.
+        self.record_qpos = False
 
     # ------------------------------------------------------------------ PettingZoo API
     def observation_space(self, agent: str) -> spaces.Box:
@@ -503,7 +506,8 @@ class PenaltyEnv(ParallelEnv):
             ball_vel=d.qvel[sc.ball_dof:sc.ball_dof + 3].copy(),
             g1_pelvis=d.qpos[sc.g1.qpos_adr[:3]].copy(),
             kick_foot=d.geom_xpos[self._kick_foot].copy(),
-            go2_base=d.qpos[sc.go2.qpos_adr[:3]].copy(), y_hat=y_hat)
+            go2_base=d.qpos[sc.go2.qpos_adr[:3]].copy(), y_hat=y_hat,
+            qpos=d.qpos.copy() if self.record_qpos else None)
 
     def _append_frames(self) -> None:
         m, d, sc, st = self.model, self.data, self.scene, self.state

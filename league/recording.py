@@ -16,6 +16,9 @@ topic              message
                    for Foxglove's 3D panel
 ``/episode``       the summary, once, at the last decision's time: ``outcome``, ``side``, ``seed``,
                    ``initiator_member``, ``responder_member`` and any further JSON-able entries
+``/sim/qpos``      only when every record carries ``qpos`` (``env.record_qpos``): ``index``, ``t``,
+                   ``qpos``, the MuJoCo world's generalized positions, enough to re-render the decision
+                   (:mod:`actors.keyframes`)
 =================  =============================================================================
 
 Non-finite floats (NaN, ±inf) become ``null``, since JSON has no spelling for them. Files are built in
@@ -63,6 +66,7 @@ TOPIC_KICK_FOOT = "/g1/kick_foot"
 TOPIC_GO2_BASE = "/go2/base"
 TOPIC_SCENE = "/scene"
 TOPIC_EPISODE = "/episode"
+TOPIC_QPOS = "/sim/qpos"
 
 RECORD_FIELDS = ("t", "shooter_target", "keeper_mode", "keeper_target", "ball_pos", "ball_vel", "g1_pelvis",
                  "kick_foot", "go2_base", "y_hat")
@@ -140,6 +144,9 @@ SCENE_SCHEMA: dict[str, Any] = {
     "required": ["deletions", "entities"],
 }
 SCHEMAS[TOPIC_SCENE] = ("foxglove.SceneUpdate", SCENE_SCHEMA)
+SCHEMAS[TOPIC_QPOS] = ("penalty_league.Qpos", _object_schema(
+    "penalty_league.Qpos", "the MuJoCo world's generalized positions (qpos) at the decision",
+    {**_STAMPED, "qpos": {"type": "array", "items": _NUM}}, ["index", "t", "qpos"]))
 TOPICS = (TOPIC_DECISION, TOPIC_BALL, TOPIC_PELVIS, TOPIC_KICK_FOOT, TOPIC_GO2_BASE, TOPIC_SCENE, TOPIC_EPISODE)
 _PER_DECISION = (TOPIC_DECISION, TOPIC_BALL, TOPIC_PELVIS, TOPIC_KICK_FOOT, TOPIC_GO2_BASE)
 
@@ -168,6 +175,10 @@ def _field(record: DecisionRecord | Mapping[str, Any], name: str) -> Any:
             raise RecordingError(f"decision record lacks {name!r}")
         return record[name]
     return getattr(record, name)
+
+
+def _qpos(record: DecisionRecord | Mapping[str, Any]) -> Any:
+    return record.get("qpos") if isinstance(record, Mapping) else getattr(record, "qpos", None)
 
 
 def _ns(t: float) -> int:
@@ -262,6 +273,8 @@ def write_episode_mcap(path: str | Path, records: Sequence[DecisionRecord | Mapp
     if missing:
         raise RecordingError(f"episode summary lacks {missing} (has {sorted(summary)})")
     rows = [{name: _plain(_field(r, name)) for name in RECORD_FIELDS} for r in records]
+    qpos = [_qpos(r) for r in records]
+    with_qpos = all(q is not None for q in qpos)
     times = [_ns(float(r["t"])) for r in rows]
     if any(b < a for a, b in zip(times, times[1:], strict=False)):
         raise RecordingError("decision times must not decrease")
@@ -271,7 +284,7 @@ def write_episode_mcap(path: str | Path, records: Sequence[DecisionRecord | Mapp
     writer = Writer(buf)
     writer.start(profile=PROFILE, library="penalty-league")
     channels: dict[str, int] = {}
-    for topic in TOPICS:
+    for topic in (*TOPICS, TOPIC_QPOS) if with_qpos else TOPICS:
         name, schema = SCHEMAS[topic]
         sid = writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode("utf-8"))
         channels[topic] = writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
@@ -289,6 +302,8 @@ def write_episode_mcap(path: str | Path, records: Sequence[DecisionRecord | Mapp
         put(TOPIC_KICK_FOOT, ns, {**head, "pos": rec["kick_foot"]}, i)
         put(TOPIC_GO2_BASE, ns, {**head, "pos": rec["go2_base"]}, i)
         put(TOPIC_SCENE, ns, _scene(ns, rec, pitch), i)
+        if with_qpos:
+            put(TOPIC_QPOS, ns, {**head, "qpos": _plain(qpos[i])}, i)
     put(TOPIC_EPISODE, times[-1], summary_msg, 0)
     writer.finish()
     return atomic_write_bytes(path, buf.getvalue())
@@ -299,8 +314,8 @@ def read_episode_mcap(path: str | Path) -> tuple[list[dict[str, Any]], dict[str,
 
     Returns:
         ``(records, summary)``: one plain dict per decision with the :class:`~actors.env.DecisionRecord`
-        fields (vectors as lists of floats, ``y_hat`` a list or None, non-finite values as None), in decision
-        order; and the ``/episode`` summary dict (with ``decisions``).
+        fields (vectors as lists of floats, ``y_hat`` a list or None, ``qpos`` a list or None when the file
+        has no ``/sim/qpos``, non-finite values as None), in decision order; and the ``/episode`` summary dict (with ``decisions``).
 
     Raises:
         RecordingError: the file is missing, not a readable MCAP, or lacks a topic for some decision.
@@ -308,12 +323,12 @@ def read_episode_mcap(path: str | Path) -> tuple[list[dict[str, Any]], dict[str,
     p = Path(path)
     if not p.is_file():
         raise RecordingError(f"{p}: recording not found")
-    per_topic: dict[str, dict[int, dict[str, Any]]] = {t: {} for t in _PER_DECISION}
+    per_topic: dict[str, dict[int, dict[str, Any]]] = {t: {} for t in (*_PER_DECISION, TOPIC_QPOS)}
     summary: dict[str, Any] | None = None
     try:
         with open(p, "rb") as f:
             reader = make_reader(f)
-            for _schema, channel, message in reader.iter_messages(topics=[*_PER_DECISION, TOPIC_EPISODE]):
+            for _schema, channel, message in reader.iter_messages(topics=[*_PER_DECISION, TOPIC_QPOS, TOPIC_EPISODE]):
                 if channel.message_encoding != "json":
                     raise RecordingError(f"{p}: {channel.topic} is {channel.message_encoding!r}, expected json")
                 msg = json.loads(message.data)
@@ -330,6 +345,8 @@ def read_episode_mcap(path: str | Path) -> tuple[list[dict[str, Any]], dict[str,
     indices = sorted(per_topic[TOPIC_DECISION])
     if indices != list(range(len(indices))):
         raise RecordingError(f"{p}: {TOPIC_DECISION} indices are not 0..n-1")
+    if per_topic[TOPIC_QPOS] and sorted(per_topic[TOPIC_QPOS]) != indices:
+        raise RecordingError(f"{p}: {TOPIC_QPOS} does not cover every decision")
     records: list[dict[str, Any]] = []
     for i in indices:
         absent = [t for t in _PER_DECISION if i not in per_topic[t]]
@@ -341,7 +358,8 @@ def read_episode_mcap(path: str | Path) -> tuple[list[dict[str, Any]], dict[str,
                 "t": dec["t"], "shooter_target": dec["shooter_target"], "keeper_mode": dec["keeper_mode"],
                 "keeper_target": dec["keeper_target"], "ball_pos": ball["pos"], "ball_vel": ball["vel"],
                 "g1_pelvis": per_topic[TOPIC_PELVIS][i]["pos"], "kick_foot": per_topic[TOPIC_KICK_FOOT][i]["pos"],
-                "go2_base": per_topic[TOPIC_GO2_BASE][i]["pos"], "y_hat": dec["y_hat"]})
+                "go2_base": per_topic[TOPIC_GO2_BASE][i]["pos"], "y_hat": dec["y_hat"],
+                "qpos": per_topic[TOPIC_QPOS][i]["qpos"] if per_topic[TOPIC_QPOS] else None})
         except KeyError as err:
             raise RecordingError(f"{p}: decision {i} lacks field {err}") from None
     return records, summary

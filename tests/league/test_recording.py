@@ -51,7 +51,7 @@ def test_round_trip_of_a_real_episode(tmp_path, episode):
     records, summary = read_episode_mcap(path)
     assert len(records) == len(log)
     for got, want in zip(records, log, strict=True):
-        assert set(got) == set(RECORD_FIELDS)
+        assert set(got) == {*RECORD_FIELDS, "qpos"} and got["qpos"] is None      # not kept in training
         for name in RECORD_FIELDS:
             value = getattr(want, name)
             if isinstance(value, np.ndarray):
@@ -114,3 +114,34 @@ def test_bad_input_and_bad_files(tmp_path, episode):
         read_episode_mcap(bad)
     with pytest.raises(RecordingError, match="not found"):
         read_episode_mcap(tmp_path / "missing.mcap")
+
+
+def test_qpos_recordings_restore_the_world_they_were_taken_from(tmp_path):
+    """With ``env.record_qpos`` the file carries ``/sim/qpos``; setting it back into a fresh model and running
+    forward kinematics puts the ball and both robots where the decision records say they were."""
+    import mujoco
+
+    cfg = load(RunConfig, overrides=["env.skills.shooter=hold", "env.skills.keeper=hold"]).env
+    env = PenaltyEnv(cfg)
+    env.record_qpos = True
+    env.reset(seed=2)
+    for a in (0, 1, 1, 0, 1):
+        env.step({"initiator": a, "responder": 1 + a})
+    log = env.state.log
+    path = write_episode_mcap(tmp_path / "q.mcap", log, {"outcome": "timeout", "side": -1})
+    with open(path, "rb") as f:
+        assert "/sim/qpos" in {c.topic for c in make_reader(f).get_summary().channels.values()}
+    records, _ = read_episode_mcap(path)
+    fresh = PenaltyEnv(cfg)
+    sc = fresh.scene
+    moved = 0.0
+    for rec, want in zip(records, log, strict=True):
+        fresh.data.qpos[:] = rec["qpos"]
+        mujoco.mj_kinematics(fresh.model, fresh.data)
+        assert np.allclose(fresh.data.qpos[sc.go2.qpos_adr[:3]], want.go2_base)
+        assert np.allclose(fresh.data.geom_xpos[fresh._kick_foot], want.kick_foot, atol=1e-9)
+        moved = max(moved, float(np.abs(np.array(rec["qpos"]) - np.array(records[0]["qpos"])).max()))
+    assert moved > 1e-3                                           # the decisions are different states
+    partial = [dataclasses.replace(r, qpos=None) if i == 2 else r for i, r in enumerate(log)]
+    path2 = write_episode_mcap(tmp_path / "p.mcap", partial, {"outcome": "timeout", "side": -1})
+    assert all(r["qpos"] is None for r in read_episode_mcap(path2)[0])   # all or nothing
