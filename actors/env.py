@@ -523,7 +523,7 @@ class PenaltyEnv(ParallelEnv):
         init = np.concatenate([[tn], ball_p, ball_v, pel - ball_p, pel_v, [math.cos(yaw), math.sin(yaw)],
                                kp, kv, [st.shooter_cmd.target_y, float(acts["initiator"])]])
         feet = d.geom_xpos[self._foot_geoms] - ball_p
-        kmode = 0.0 if st.keeper_cmd.mode == "defer" else 1.0
+        kmode = 1.0 if st.keeper_cmd.mode == "cover" else 0.0      # a decoy is not a cover (it commits to nothing)
         resp = np.concatenate([[tn], ball_p, ball_v, pel, pel_v, feet[0], feet[1],
                                [math.cos(yaw), math.sin(yaw)], kp, kv, k_body,
                                [kmode, st.keeper_cmd.target_y, float(acts["responder"])]])

@@ -59,7 +59,9 @@ class MatchRecord:
     region (-1: it never committed); ``read_how``: what triggered the read (``confidence``, ``deadline``,
     ``flight`` or empty; :class:`actors.responders.Responder`);
     ``estimator_reads``: ``(lead_s, argmax ŷ, max ŷ)`` at every decision before contact;
-    ``switch_lead_s``: for a feint, the nominal contact time minus the switch time (NaN otherwise)."""
+    ``switch_lead_s``: for a feint, the nominal contact time minus the switch time (NaN otherwise);
+    ``decoy_side``: the region a decoy responder (E) leaned toward until its read (-1: no decoy);
+    ``keeper_y_end``: the keeper base's lateral position (m, world y) when the episode ended."""
 
     protocol: str
     index: int
@@ -83,6 +85,8 @@ class MatchRecord:
     estimator: str = "base"
     revisions: int = 0
     histories: np.ndarray | None = None
+    decoy_side: int = -1
+    keeper_y_end: float = math.nan
 
     @property
     def committed_before_contact(self) -> bool:
@@ -146,6 +150,7 @@ class MatchWorker:
         if isinstance(initiator, ScriptedInitiator):
             initiator.decision = 0
         responder = Responder(SPECS[job.responder], self.centers, env.cfg.pitch.goal_distance)
+        responder.begin(decoy_side=int(np.random.default_rng([job.seed, 2]).integers(self.k)))
         obs, _ = env.reset(seed=job.seed)
         hist: list[np.ndarray] = []
         while env.agents:
@@ -166,7 +171,8 @@ class MatchWorker:
                            region, res.outcome, int(res.side), float(res.crossing_y), float(res.t_contact),
                            float(res.t_cross), bool(res.keeper_fell), responder.read, responder.how,
                            responder.t_commit, switch_lead, reads, time.perf_counter() - t0, job.estimator,
-                           int(res.switches), histories)
+                           int(res.switches), histories, responder.decoy_side,
+                           float(env.data.qpos[env.scene.go2.qpos_adr[1]]))
 
     def _contact_time(self, env: PenaltyEnv, seed: int, region: int) -> float:
         """First-contact time of the nominal episode of ``seed`` aiming at ``region`` (keeper deferring)."""

@@ -17,7 +17,10 @@ confidence and waits for the deadline 0.24 m, which the nominal run-up reaches 0
 (pelvis–ball distance 0.38 m at 0.77 s, 0.28 m at 0.37 s, 0.23 m at 0.17 s, 0.22 m at 0.07 s on seeds
 500–504), then follows its estimator; ``early`` follows the early read: the same with the deadline 0.34 m,
 about 0.5 s before contact (before a feint's switch 0.45 s before contact); ``F`` is A's protocol (its match gives it the DAgger estimator);
-``defer`` never moves (readability of ŷ against a still keeper).
+``defer`` never moves (readability of ŷ against a still keeper); ``E`` (deferral + decoy) is D with a decoy:
+until its read it commands ``decoy`` toward a side drawn per episode (``begin(decoy_side=...)``), a visible lean
+of the keeper body that keeps every foot on the ground (:class:`swbc.saving.SavingSWBC`), so it never commits
+before its deadline.
 Calling loop::
 
     r = Responder(SPECS["A"], centers=(-0.85, 0.85), goal_x=7.5)
@@ -56,6 +59,7 @@ class ResponderSpec:
     threshold: float
     late_read: Literal["estimator", "ball", "none"]
     deadline_m: float = 0.0
+    decoy: bool = False
 
     def __post_init__(self) -> None:
         if self.late_read not in ("estimator", "ball", "none"):
@@ -67,6 +71,7 @@ class ResponderSpec:
 SPECS: dict[str, ResponderSpec] = {
     "A": ResponderSpec("A", 0.8, "estimator"),
     "D": ResponderSpec("D", math.inf, "estimator", deadline_m=0.24),
+    "E": ResponderSpec("E", math.inf, "estimator", deadline_m=0.24, decoy=True),   # D plus a decoy lean
     "F": ResponderSpec("F", 0.8, "estimator"),          # A's protocol; the match gives it the DAgger estimator
     "early": ResponderSpec("early", math.inf, "estimator", deadline_m=0.34),
     "defer": ResponderSpec("defer", math.inf, "none"),
@@ -90,8 +95,11 @@ class Responder:
         self.goal_x = float(goal_x)
         self.begin()
 
-    def begin(self) -> None:
-        """Forget the last episode."""
+    def begin(self, decoy_side: int = 0) -> None:
+        """Forget the last episode; ``decoy_side`` is the region a decoy responder leans toward until its read."""
+        if not 0 <= decoy_side < self.k:
+            raise ValueError(f"decoy_side must be a region index in [0, {self.k}), got {decoy_side!r}")
+        self.decoy_side = int(decoy_side) if self.spec.decoy else -1
         self.read = -1
         self.t_commit = math.nan
         self.how = ""
@@ -113,7 +121,7 @@ class Responder:
         elif y_hat.size == self.k and float(np.max(y_hat)) >= self.spec.threshold:
             side, how = _argmax(y_hat), "confidence"
         if side < 0:
-            return KeeperCommand("defer")
+            return KeeperCommand("decoy", self.centers[self.decoy_side]) if self.spec.decoy else KeeperCommand("defer")
         self.read, self.t_commit, self.how = side, float(t), how
         return KeeperCommand("cover", self.centers[side])
 

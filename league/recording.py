@@ -92,7 +92,7 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
         "penalty_league.Decision", "strategic commands issued at one decision (10 Hz)",
         {**_STAMPED,
          "shooter_target": {"type": "number", "description": "initiator aim: lateral target on the goal plane (m)"},
-         "keeper_mode": {"type": "string", "enum": ["defer", "cover"]},
+         "keeper_mode": {"type": "string", "enum": ["defer", "cover", "decoy"]},
          "keeper_target": {"type": "number", "description": "lateral point the keeper covers (m)"},
          "y_hat": {"type": ["array", "null"], "items": _NUM,
                    "description": "frozen estimator's side probabilities in the responder observation"}},

@@ -48,14 +48,16 @@ class ShooterCommand:
 
 @dataclass(frozen=True)
 class KeeperCommand:
-    """c^G: ``defer`` (stay centred and ready) or ``cover`` the lateral point ``target_y`` (m)."""
+    """c^G: ``defer`` (stay centred and ready), ``cover`` the lateral point ``target_y`` (m), or ``decoy``: stay
+    on the ground but lean visibly toward the side of ``target_y`` (a bluff; the body can still cover either
+    side afterwards, at the cost of the lean)."""
 
-    mode: Literal["defer", "cover"]
+    mode: Literal["defer", "cover", "decoy"]
     target_y: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.mode not in ("defer", "cover"):
-            raise CommandError(f"keeper mode must be 'defer' or 'cover', got {self.mode!r}")
+        if self.mode not in ("defer", "cover", "decoy"):
+            raise CommandError(f"keeper mode must be 'defer', 'cover' or 'decoy', got {self.mode!r}")
         _check_target("keeper", self.target_y)
 
 

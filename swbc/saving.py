@@ -1,7 +1,8 @@
 """SavingSWBC: the reference Go2 keeper skill (model-based; no learned parts, no balance assist).
 
 Command c^G (:class:`swbc.core.KeeperCommand`): ``defer`` holds a ready stance at the centre; ``cover(y)``
-dives toward the side of ``y``. The command is revisable at every decision while the body can act on it.
+dives toward the side of ``y``; ``decoy(y)`` leans toward the side of ``y`` and holds the lean with every foot
+on the ground (below). The command is revisable at every decision while the body can act on it.
 
 The motion
 ----------
@@ -34,6 +35,18 @@ it still gets there is physics: the body's momentum and the motors' envelope); a
 keeps the running dive; ``defer`` or a cover within :data:`CENTRE_BAND` m of the centre returns smoothly to
 the ready stance.
 
+Decoy
+-----
+A decoy is a visible, non-committing motion: the setpoints follow one quintic (at least
+:data:`DECOY_DURATION`, within the speed limits like every segment) to a blend of the ready stance and a dive's
+load pose (:data:`DECOY_BLEND` of the way) and hold it. The load pose crouches and shifts the base *away* from
+its dive side (the counter-movement before the push), so a lean toward the robot's side ``b`` is the partial
+load of the dive toward ``-b``: measured in the game's simulation (seed 7, β-independent: the ball plays no
+part), the base moves about 0.07–0.1 m laterally toward ``b`` within 0.4 s, drops to about 0.15 m and stays
+upright with its feet on the ground, so :meth:`SavingSWBC.committed` stays False. A cover from the lean
+starts its dive from the lean's setpoints (whether it still gets there is physics); ``defer`` returns to the
+ready stance.
+
 Internal state is plain data (:meth:`get_state` / :meth:`set_state`): the tick, the command, and the
 running plan (its waypoints, durations and start).
 """
@@ -64,6 +77,11 @@ REST_SPEED = 0.3
 GET_UP_DURATIONS: tuple[float, float] = (0.5, 0.6)
 #: Smallest duration of a return to the ready stance after a ``defer`` (s).
 RETURN_DURATION = 0.3
+
+#: A decoy lean holds this fraction of the way from the ready stance to a dive's load pose, reached over at
+#: least DECOY_DURATION seconds (module docstring).
+DECOY_BLEND = 0.5
+DECOY_DURATION = 0.3
 
 #: Ready stance while deferring (and the pose a dive starts from).
 READY_QPOS: tuple[float, ...] = go2.STAND_QPOS
@@ -157,6 +175,8 @@ class SavingSWBC(SkillController):
         self._tuck = np.asarray(TUCK_QPOS, dtype=float)
         right = tuple(np.clip(np.asarray(p, dtype=float), _LO, _HI) for p in poses)
         self._frames = {1: right, -1: tuple(mirror_targets(q) for q in right)}
+        # a lean toward side b: the partial load of the dive toward -b (the load shifts the base away from its dive)
+        self._decoys = {b: self._ready + DECOY_BLEND * (self._frames[-b][0] - self._ready) for b in (1, -1)}
         self._durations = tuple(float(d) for d in durations)
         self._vmax = PLAN_SPEED_FRACTION * np.asarray(handle.velocity_limits, dtype=float)
         self._geoms = np.asarray(handle.geom_ids)
@@ -171,9 +191,10 @@ class SavingSWBC(SkillController):
         self._mode = "defer"
         self._target = 0.0
         self._dive_dir = 0             # +1: to the robot's right, -1: to its left, 0: none
-        self._phase = "ready"          # ready | dive | getup
+        self._decoy_dir = 0            # side of the decoy lean in force (same convention), 0: none
+        self._phase = "ready"          # ready | decoy | dive | getup
         self._dive_tick = -1           # tick at which the running dive started (its first act)
-        self._pending = ""             # a plan to start at the next act: "dive", "ready" or ""
+        self._pending = ""             # a plan to start at the next act: "dive", "decoy", "ready" or ""
         # The running plan: waypoints (n + 1, 12), durations (n), start velocity (12), start tick.
         self._plan_q = self._ready[None, :].copy()
         self._plan_T = np.zeros(0)
@@ -189,7 +210,7 @@ class SavingSWBC(SkillController):
 
     def get_state(self) -> StateBlob:
         return {"tick": self._tick, "mode": self._mode, "target": self._target, "dive_dir": self._dive_dir,
-                "phase": self._phase, "dive_tick": self._dive_tick, "pending": self._pending,
+                "decoy_dir": self._decoy_dir, "phase": self._phase, "dive_tick": self._dive_tick, "pending": self._pending,
                 "plan_q": self._plan_q.copy(), "plan_T": self._plan_T.copy(), "plan_v0": self._plan_v0.copy(),
                 "plan_tick": self._plan_tick, "last": self._last.copy(), "last_v": self._last_v.copy()}
 
@@ -198,6 +219,7 @@ class SavingSWBC(SkillController):
         self._mode = str(state["mode"])
         self._target = float(state["target"])
         self._dive_dir = int(state["dive_dir"])
+        self._decoy_dir = int(state["decoy_dir"])
         self._phase = str(state["phase"])
         self._dive_tick = int(state["dive_tick"])
         self._pending = str(state["pending"])
@@ -213,12 +235,12 @@ class SavingSWBC(SkillController):
         command = expect_command(command, KeeperCommand, "SavingSWBC")
         mode, y = command.mode, command.target_y
         self._mode, self._target = mode, float(y)
-        want = 0
-        if mode == "cover" and abs(y) >= CENTRE_BAND:
-            want = 1 if y * self._right_is_world > 0 else -1
-        if want != self._dive_dir:
-            self._dive_dir = want
-            self._pending = "dive" if want != 0 else "ready"
+        side = 0 if abs(y) < CENTRE_BAND else (1 if y * self._right_is_world > 0 else -1)
+        want = side if mode == "cover" else 0
+        lean = side if mode == "decoy" else 0
+        if want != self._dive_dir or (want == 0 and lean != self._decoy_dir):
+            self._pending = "dive" if want != 0 else ("decoy" if lean != 0 else "ready")
+            self._dive_dir, self._decoy_dir = want, lean
 
     # ------------------------------------------------------------------ planning
     def _plan(self, waypoints: tuple[np.ndarray, ...], durations: tuple[float, ...]) -> None:
@@ -275,6 +297,9 @@ class SavingSWBC(SkillController):
         if self._pending == "dive":
             self._plan(self._frames[self._dive_dir], self._durations)
             self._phase, self._dive_tick = "dive", self._tick
+        elif self._pending == "decoy":
+            self._plan((self._decoys[self._decoy_dir],), (DECOY_DURATION,))
+            self._phase = "decoy"
         elif self._pending == "ready":
             self._plan((self._ready,), (RETURN_DURATION,))
             self._phase = "ready"
@@ -289,6 +314,8 @@ class SavingSWBC(SkillController):
         self._tick += 1
 
     def info(self) -> dict[str, float]:
-        tau = (self._tick - self._dive_tick) * self.dt if self._phase != "ready" and self._dive_tick >= 0 else -1.0
+        diving = self._phase in ("dive", "getup") and self._dive_tick >= 0
+        tau = (self._tick - self._dive_tick) * self.dt if diving else -1.0
         return {"dive_dir": float(self._dive_dir), "dive_time": float(tau), "cover": float(self._mode == "cover"),
+                "decoy_dir": float(self._decoy_dir),
                 "getup": float(self._phase == "getup")}

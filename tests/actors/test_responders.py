@@ -70,3 +70,49 @@ def test_reactive_initiator_revises_away_from_the_keeper_while_it_can_act() -> N
     assert r.act(init_frame(0.3), None)[0][0] == 0 and r.revisions == 1
     with pytest.raises(ValueError):
         ReactiveInitiator(2, (0.0,))
+
+
+def test_e_leans_toward_its_decoy_side_until_the_deadline_then_covers() -> None:
+    e = Responder(SPECS["E"], CENTERS, 7.5)
+    e.begin(decoy_side=1)
+    cmd = e.decide(frame((0.0, 1.0), pelvis=(-0.5, 0.0)), 1.0)
+    assert (cmd.mode, cmd.target_y, e.read) == ("decoy", 0.85, -1)           # confidence does not commit E
+    cmd = e.decide(frame((0.9, 0.1), pelvis=(-0.2, 0.05)), 1.1)
+    assert (cmd.mode, cmd.target_y, e.how) == ("cover", -0.85, "deadline")
+    with pytest.raises(ValueError):
+        e.begin(decoy_side=2)
+    d = Responder(SPECS["D"], CENTERS, 7.5)
+    assert d.decide(frame((0.0, 1.0), pelvis=(-0.5, 0.0)), 1.0).mode == "defer" and d.decoy_side == -1
+
+
+class _Reads:
+    """A stand-in estimator: always reads region 1 with confidence 0.9."""
+
+    num_classes = 2
+
+    def predict(self, histories: np.ndarray) -> np.ndarray:
+        return np.tile([0.1, 0.9], (len(histories), 1))
+
+
+def test_e_moves_the_keeper_base_before_its_deadline_and_covers_at_it() -> None:
+    """Physics: the nominal G1 run-up against E leaning toward region 0 (-y); the estimator reads region 1."""
+    from actors.env import PenaltyEnv
+    from configs.schema import EnvConfig
+    from swbc.core import ShooterCommand
+
+    env = PenaltyEnv(EnvConfig(), estimator=_Reads())
+    e = Responder(SPECS["E"], CENTERS, env.cfg.pitch.goal_distance)
+    e.begin(decoy_side=0)
+    obs, _ = env.reset(seed=500)
+    y0 = float(env.data.qpos[env.scene.go2.qpos_adr[1]])
+    while env.agents and e.read < 0:
+        assert env.can_act()["responder"]                  # never committed (airborne) before the deadline
+        cmd = e.decide(obs["responder"][-1], float(env.data.time))
+        obs, *_ = env.step_commands(ShooterCommand(CENTERS[1]), cmd)
+    y_at_read = float(env.state.log[-1].go2_base[1])        # the base when E read
+    assert e.how == "deadline" and e.read == 1
+    assert y_at_read - y0 < -0.05                          # the decoy moved the base toward region 0
+    for _ in range(5):
+        obs, *_ = env.step_commands(ShooterCommand(CENTERS[1]), e.decide(obs["responder"][-1], env.data.time))
+    assert env.keeper.info()["dive_dir"] != 0
+    assert float(env.data.qpos[env.scene.go2.qpos_adr[1]]) > y_at_read + 0.1     # it dives toward region 1

@@ -303,3 +303,20 @@ def test_factory_builds_saving_swbc() -> None:
     e.step_commands(None, KeeperCommand("cover", 0.85))
     assert not e.data.xfrc_applied[e.scene.go2.body_ids].any()     # no assist: the motors alone
     assert e.result().assist_impulse_go2 == 0.0
+
+
+@pytest.mark.parametrize("side", [0.85, -0.85], ids=["left", "right"])
+def test_decoy_leans_toward_its_side_on_the_ground_and_a_cover_still_dives(env, side: float) -> None:
+    k = _keeper(env)
+    env.reset(seed=7)
+    y0 = float(_base(env)[1])
+    for _ in range(6):                                   # 0.6 s of decoy
+        env.step_commands(None, KeeperCommand("decoy", side))
+        assert not k.committed() and k._supported()
+    shift = float(_base(env)[1]) - y0
+    assert math.copysign(1.0, shift) == math.copysign(1.0, side) and abs(shift) > 0.05
+    assert _up(env) > 0.95
+    env.step_commands(None, KeeperCommand("cover", -side))      # cover the other side from the lean
+    for _ in range(4):
+        env.step_commands(None, None)
+    assert k.info()["dive_dir"] != 0 and (float(_base(env)[1]) - y0) * side < -0.1
