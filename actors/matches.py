@@ -61,7 +61,10 @@ class MatchRecord:
     ``estimator_reads``: ``(lead_s, argmax ŷ, max ŷ)`` at every decision before contact;
     ``switch_lead_s``: for a feint, the nominal contact time minus the switch time (NaN otherwise);
     ``decoy_side``: the region a decoy responder (E) leaned toward until its read (-1: no decoy);
-    ``keeper_y_end``: the keeper base's lateral position (m, world y) when the episode ended."""
+    ``keeper_y_end``: the keeper base's lateral position (m, world y) when the episode ended;
+    ``aim_changes``: env times of the initiator's effective aim changes (decisions after the first where the
+    command its body accepted changed); ``ball_path``: the ball's (x, y) at every decision from the last one
+    before contact on, then its goal-plane crossing when it has one."""
 
     protocol: str
     index: int
@@ -87,6 +90,8 @@ class MatchRecord:
     histories: np.ndarray | None = None
     decoy_side: int = -1
     keeper_y_end: float = math.nan
+    aim_changes: tuple[float, ...] = ()
+    ball_path: tuple[tuple[float, float], ...] = ()
 
     @property
     def committed_before_contact(self) -> bool:
@@ -172,7 +177,8 @@ class MatchWorker:
                            float(res.t_cross), bool(res.keeper_fell), responder.read, responder.how,
                            responder.t_commit, switch_lead, reads, time.perf_counter() - t0, job.estimator,
                            int(res.switches), histories, responder.decoy_side,
-                           float(env.data.qpos[env.scene.go2.qpos_adr[1]]))
+                           float(env.data.qpos[env.scene.go2.qpos_adr[1]]), _aim_changes(env.state.log),
+                           _ball_path(env.state.log, res.t_contact, env.cfg.pitch.goal_distance, res.crossing_y))
 
     def _contact_time(self, env: PenaltyEnv, seed: int, region: int) -> float:
         """First-contact time of the nominal episode of ``seed`` aiming at ``region`` (keeper deferring)."""
@@ -183,6 +189,21 @@ class MatchWorker:
         return float(env.state.t_contact)
 
 
+def _aim_changes(log) -> tuple[float, ...]:
+    """Env times at which the logged (effective) shooter target differs from the decision before."""
+    return tuple(float(b.t) for a, b in zip(log, log[1:], strict=False) if b.shooter_target != a.shooter_target)
+
+
+def _ball_path(log, t_contact: float, goal_x: float, crossing_y: float) -> tuple[tuple[float, float], ...]:
+    """Ball (x, y) at the decisions from the last one before contact on, plus the crossing point (if any)."""
+    if not math.isfinite(t_contact):
+        return ()
+    before = [i for i, rec in enumerate(log) if rec.t < t_contact]
+    start = before[-1] if before else 0
+    path = [(float(rec.ball_pos[0]), float(rec.ball_pos[1])) for rec in log[start:]]
+    if math.isfinite(crossing_y):
+        path.append((float(goal_x), float(crossing_y)))
+    return tuple(path)
 
 
 def dagger_data(records: list[MatchRecord], k: int):
