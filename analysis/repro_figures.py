@@ -3,7 +3,11 @@
 * ``readability.png`` — the frozen estimator's accuracy vs lead with Jeffreys intervals, τ̂^c and 0.8;
 * ``beta_replay.png`` — (a) M_G and Δ̂ vs β, (b) fixed-policy deferral coverage vs β and (c) vs M_G (where
   M_G is defined) with Jeffreys intervals and cell counts (paper, Fig. 7), the paper's points beside ours;
-* ``responders.png`` — save rates of A and D against the nominal and feint initiators, with intervals.
+* ``responders.png`` — save rates of A and D against the nominal and feint initiators, with intervals;
+* ``cumulative_save.png`` — running save rate vs episode index per reactive-protocol responder (paper Fig. 5 (b));
+* ``terminal_position.png`` — keeper base's terminal y against the ball's crossing y (paper Fig. 5 (d));
+* ``state_recording.png`` — responder F: (a) ball paths by terminal event, (b) read-lock lead against
+  side-fixed lead (paper Fig. 8 (a), (b)).
 
 The DIC-Map figures of the β = 0.8 probe (capability vs lead and vs separation, ...) are written by
 :func:`analysis.dicmap_figures.write_figures` into ``figures/dicmap/``.
@@ -16,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis.repro_reactive import PAPER_EXTRAS
 from analysis.repro_report import PAPER, READABLE
 
 
@@ -124,7 +129,7 @@ def _responders(r: dict[str, Any], out: Path) -> Path | None:
     fig, ax = plt.subplots(figsize=(7, 4.2))
     v, e = _err([c for _, c in rows])
     x = np.arange(len(rows))
-    colors = {"A": "tab:blue", "D": "tab:green", "F": "tab:purple", "early": "tab:orange"}
+    colors = {**_COLORS, "early": "tab:orange"}
     ax.bar(x, v, yerr=e, capsize=4, color=[colors.get(k.split("/")[0], "tab:gray") for k, _ in rows])
     for i, (_, c) in enumerate(rows):
         ax.text(i, min(c["hi"] + 0.02, 0.97), f"{c['k']}/{c['n']}", ha="center", fontsize=8)
@@ -133,7 +138,7 @@ def _responders(r: dict[str, Any], out: Path) -> Path | None:
     for key, val in (("early/feint", fe["follow_early_read"]), ("D/feint", fe["deferral"])):
         if key in keys:
             ax.plot(keys.index(key), val, "r_", ms=20, mew=2, label="paper (feint)" if key == "D/feint" else None)
-    for name in ("A", "D", "F"):
+    for name in ("A", "D", "E", "F"):
         key = f"{name}/reactive"
         if key in keys:
             ax.plot(keys.index(key), PAPER["responders"][name]["save"], "m_", ms=20, mew=2,
@@ -146,10 +151,86 @@ def _responders(r: dict[str, Any], out: Path) -> Path | None:
     return _save(fig, out / "responders.png")
 
 
+_COLORS = {"A": "tab:blue", "D": "tab:green", "E": "tab:brown", "F": "tab:purple"}
+_EVENTS = {"save": "tab:green", "goal": "tab:red", "miss": "tab:gray", "fall": "k", "timeout": "tab:orange"}
+
+
+def _cumulative(r: dict[str, Any], out: Path) -> Path | None:
+    ex = {k: v for k, v in (r.get("reactive") or {}).items() if v["cumulative_save"]}
+    if not ex:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    for name, e in ex.items():
+        c = e["cumulative_save"]
+        color = _COLORS.get(name, "tab:gray")
+        ax.plot(np.arange(1, len(c) + 1), c, color=color, label=f"{name} ours (n = {len(c)})")
+        ax.axhline(PAPER["responders"][name]["save"], color=color, ls=":", lw=1)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("cumulative save rate")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_title("reactive protocol, β = 0.8 (dotted: paper's final rate)")
+    ax.legend(fontsize=7)
+    return _save(fig, out / "cumulative_save.png")
+
+
+def _terminal(r: dict[str, Any], out: Path) -> Path | None:
+    ex = {k: v["terminal"] for k, v in (r.get("reactive") or {}).items() if v["terminal"]["n"]}
+    if not ex:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    for name, t in ex.items():
+        p = np.array([x[:2] for x in t["points"]], float)
+        ax.scatter(p[:, 0], p[:, 1], s=14, alpha=0.7, color=_COLORS.get(name, "tab:gray"),
+                   label=f"{name}: mean |Δy| {t['mean_abs_diff_m']:.2f} m (n = {t['n']})")
+    lim = [-1.6, 1.6]
+    ax.plot(lim, lim, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("ball crossing y (m)")
+    ax.set_ylabel("keeper base y at the end (m)")
+    ax.set_title("terminal keeper position vs crossing (reactive)")
+    ax.legend(fontsize=7)
+    return _save(fig, out / "terminal_position.png")
+
+
+def _state(r: dict[str, Any], out: Path) -> Path | None:
+    f = (r.get("reactive") or {}).get("F")
+    if f is None:
+        return None
+    sr = f["state_recording"]
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    for event, paths in sr["ball_paths"].items():
+        for i, p in enumerate(paths):
+            p = np.array(p, float)
+            a.plot(p[:, 0], p[:, 1], color=_EVENTS.get(event, "tab:gray"), lw=0.8, alpha=0.6,
+                   label=f"{event} ({len(paths)})" if i == 0 else None)
+    a.set_xlabel("ball x (m)")
+    a.set_ylabel("ball y (m)")
+    a.set_title("(a) F: ball paths by terminal event")
+    a.legend(fontsize=7)
+    pts = np.array([(e["side_fixed_lead_s"], e["read_lock_lead_s"]) for e in sr["episodes"]
+                    if e["side_fixed_lead_s"] is not None and e["read_lock_lead_s"] is not None], float)
+    pts = pts[np.all(np.isfinite(pts), axis=1)] if len(pts) else pts
+    if len(pts):
+        b.scatter(pts[:, 0], pts[:, 1], s=16, color="tab:purple", label=f"ours (n = {len(pts)})")
+        hi = float(np.max(pts)) * 1.05 + 0.05
+        b.plot([0, hi], [0, hi], color="grey", lw=0.8, ls="--", label="lock = side fixed")
+    pe = PAPER_EXTRAS
+    b.errorbar([pe["side_fixed_lead_s"][0]], [pe["read_lock_lead_s"][0]], xerr=[pe["side_fixed_lead_s"][1]],
+               yerr=[pe["read_lock_lead_s"][1]], fmt="o", mfc="none", color="tab:red", label="paper (mean ± sd)")
+    b.set_xlabel("side-fixed lead before contact (s)")
+    b.set_ylabel("read-lock lead before contact (s)")
+    b.set_title("(b) F: below the diagonal, the read locks after the side is fixed")
+    b.legend(fontsize=7)
+    return _save(fig, out / "state_recording.png")
+
+
 def write_figures(r: dict[str, Any], out: Path) -> list[Path]:
     """Write the report's own figures into ``out``; returns the paths (DIC-Map's included if present)."""
     out.mkdir(parents=True, exist_ok=True)
-    paths = [p for p in (_readability(r, out), _beta(r, out), _responders(r, out)) if p is not None]
+    paths = [p for p in (_readability(r, out), _beta(r, out), _responders(r, out), _cumulative(r, out),
+                         _terminal(r, out), _state(r, out)) if p is not None]
     dic = out / "dicmap"
     if dic.is_dir():
         paths += sorted(dic.glob("*.png"))

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis.repro_reactive import PAPER_EXTRAS
 from analysis.stats import Count, fisher_exact_2x2
 
 LEVEL = 0.95
@@ -36,11 +37,9 @@ PAPER: dict[str, Any] = {
 }
 
 NOT_BUILT = (
-    "responder E (deferral + decoy), and learned league responders/initiators under the same protocols",
-    "class-conditional Q, g_y and Fisher's test on the responder protocol (DIC-Map's own channel step is in "
-    "results.json), cumulative save rate, terminal keeper position vs crossing point",
+    "learned league responders/initiators under the same protocols (ours are scripted: A, D, E, early, F)",
     "league runs v1/v2, Table II and the four posterior panels from league traces",
-    "the Policy-F state recording (read-lock vs side-fixed time, lateral prediction error)",
+    "the Policy-F lateral prediction error (our estimator is a side classifier and predicts no crossing point)",
     "keyframe strips of a late revision and of an anticipatory save",
 )
 
@@ -322,6 +321,23 @@ def _reactive_why(ra: dict[str, Any]) -> str:
                > (f.get("save") or {}).get("value", 0) else ""))
 
 
+def _decoy_sentence(ra: dict[str, Any]) -> str:
+    """E against D on the reactive protocol: what the decoy changed (revisions drawn, read, save)."""
+    e, d = ra.get("E/reactive"), ra.get("D/reactive")
+    if not e or not d or e.get("save") is None or d.get("save") is None:
+        return ""
+    pe, pd = PAPER["responders"]["E"], PAPER["responders"]["D"]
+    up = e["save"]["value"] > d["save"]["value"]
+    return (f"**Decoy (E vs D):** the decoy lean draws {_f(e.get('revisions_per_episode'), 2)} initiator "
+            f"revisions per episode against D's {_f(d.get('revisions_per_episode'), 2)}; E saves "
+            f"{e['save']['value']:.3f} against D's {d['save']['value']:.3f} (paper {pe['save']} vs {pd['save']}: "
+            "the decoy helps there)" + ("; here too." if up else
+                                        "; here it does not. Two causes we have not separated: the lean moves "
+                                        "the base about 0.07–0.1 m, at the reactive initiator's 0.1 m "
+                                        "trigger, and a dive toward the other side starts from the lean's "
+                                        "pose."))
+
+
 def _commit_sentence(name: str, lead: float | None, switch_lead: float = 0.45) -> str:
     if lead is None:
         return f" {name} made no read against the feint."
@@ -388,7 +404,10 @@ def differences(r: dict[str, Any]) -> list[str]:
                 f"{x} read {pa[x]['read']}, save {pa[x]['save']}" for x in "ADF") + "). Our responders are "
             "scripted over a model-based keeper and our reactive initiator is a scripted rule, not the paper's "
             "learned policies, so the levels are not expected to match." + _reactive_why(ra))
-    elif cells["F"] is None:
+    e_sentence = _decoy_sentence(ra)
+    if e_sentence:
+        out.append(e_sentence)
+    if cells["F"] is None:
         out.append("**Table I:** responder F was not played (the DAgger estimator could not be trained), so the "
                    "estimator-vs-deferral comparison is not measured.")
     return out
@@ -429,6 +448,80 @@ def _c(c: dict[str, Any] | None) -> str:
 
 def _differ(ours: float | None, paper: float | None, tol: float) -> bool:
     return ours is None or paper is None or abs(ours - paper) > tol
+
+
+def _per_side(cs: Sequence[dict[str, Any] | None]) -> str:
+    return "; ".join(f"y={y}: {_c(c)}" for y, c in enumerate(cs))
+
+
+def _ms(v: dict[str, Any] | None) -> str:
+    return "—" if v is None else f"{v['mean']:.3f} ± {v['sd']:.3f} (n = {v['n']})"
+
+
+def _render_reactive(r: dict[str, Any], add) -> None:
+    """The reactive-protocol extras (:mod:`analysis.repro_reactive`) under Table I."""
+    ex = r.get("reactive") or {}
+    if not ex:
+        return
+    pe = PAPER_EXTRAS
+    add("#### Channel at responder commitment (Q, σ, g_y)\n")
+    add("Ŷ is the region the responder committed to (its estimator's argmax at commitment), Y the realised final "
+        "side; Q[y][ŷ] = P(Ŷ = ŷ | Y = y), σ(ŷ, y) the save rate of those episodes and g_y = Σ_ŷ Q[y][ŷ] σ(ŷ, y) "
+        "(paper Eq. 6), which with empirical Q and σ is the save rate given Y = y; Fisher's exact test compares "
+        "g_0 with g_1. Region 0 is the centre y < 0. Episodes with no read or no region are left out.\n")
+    add("| responder | used (left out) | Q_yy | σ(y, y) | g_y | Fisher p (g_0 vs g_1) |\n|---|---|---|---|---|---|")
+    add(f"| F (paper) | — | {pe['Q_diag'][0]}; {pe['Q_diag'][1]} | — | g_L {pe['g'][0]}; g_R {pe['g'][1]} | "
+        f"{pe['g_fisher_p']} |")
+    for name, e in ex.items():
+        cc = e["class_conditional"]
+        q = [cc["Q"][y][y] for y in range(len(cc["Q"]))]
+        add(f"| {name} | {cc['used']} ({cc['left_out']}) | {_per_side(q)} | {_per_side(cc['sigma_diag'])} | "
+            f"{_per_side(cc['g'])} | {_f(cc['fisher_p'])} |")
+    add("")
+    add("#### Terminal keeper position vs ball crossing\n")
+    add("| responder | episodes with a crossing | mean abs(keeper base y − crossing y) (m) |\n|---|---|---|")
+    for name, e in ex.items():
+        t = e["terminal"]
+        add(f"| {name} | {t['n']} | {_f(t['mean_abs_diff_m'])} |")
+    add("")
+    add("#### State recording: read lock vs the side being fixed (leads before contact, s)\n")
+    add("Read lock: the decision from which the estimator's argmax no longer changes before contact. Side fixed: "
+        "the initiator's last effective aim change before contact (the episode start when it never revises). "
+        "A read that locks after the side is fixed has the smaller lead.\n")
+    add("| responder | read-lock lead | side-fixed lead | commit lead | locked after the side was fixed |\n"
+        "|---|---|---|---|---|")
+    add(f"| F (paper) | {pe['read_lock_lead_s'][0]} ± {pe['read_lock_lead_s'][1]} | {pe['side_fixed_lead_s'][0]} ± "
+        f"{pe['side_fixed_lead_s'][1]} | — | every sampled episode |")
+    for name, e in ex.items():
+        sr = e["state_recording"]
+        add(f"| {name} | {_ms(sr['read_lock_lead_s'])} | {_ms(sr['side_fixed_lead_s'])} | {_ms(sr['commit_lead_s'])} | "
+            f"{_c(sr['locked_after_fixed'])} |")
+    add("")
+    f = ex.get("F")
+    if f is not None:
+        add(_state_sentence(f["state_recording"]) + "\n")
+        add(f"Lateral prediction error: not measured ({f['state_recording']['prediction_error_why']}).\n")
+    add("![cumulative save](figures/cumulative_save.png)\n")
+    add("![terminal position](figures/terminal_position.png)\n")
+    add("![state recording](figures/state_recording.png)\n")
+
+
+def _state_sentence(sr: dict[str, Any]) -> str:
+    """One plain sentence comparing F's read-lock and side-fixed leads with the paper's."""
+    lk, fx, share = sr["read_lock_lead_s"], sr["side_fixed_lead_s"], sr["locked_after_fixed"]
+    if lk is None or fx is None or share is None:
+        return "**State recording (F):** no F episode with a contact and estimator reads."
+    pe = PAPER_EXTRAS
+    same = share["value"] == 1.0
+    return (f"**State recording (F):** our read locks {lk['mean']:.3f} s and the side is fixed {fx['mean']:.3f} s "
+            f"before contact (paper {pe['read_lock_lead_s'][0]} and {pe['side_fixed_lead_s'][0]} s); the read "
+            f"locks after the side is fixed in {share['k']}/{share['n']} episodes"
+            + (" — as in the paper, where every sampled episode does." if same else
+               " — unlike the paper, where every sampled episode does: in the others our estimator's argmax "
+               "settles before the initiator's last revision (it does not follow the late revision).")
+            + (" Our side-fixed leads are longer than the paper's because our reactive initiator often never "
+               "revises, and then its side is fixed from the start of a run-up of several seconds."
+               if fx["mean"] > 2 * pe["side_fixed_lead_s"][0] else ""))
 
 
 def render_markdown(r: dict[str, Any]) -> str:
@@ -512,7 +605,10 @@ def render_markdown(r: dict[str, Any]) -> str:
         "the confidence and waits for a deadline it can see — the shooter's pelvis within 0.24 m of the ball, "
         "0.15–0.25 s before a nominal contact — and then covers its estimator's argmax (the ball's flight, if "
         "seen first); `early` follows the early read: the same with the deadline 0.34 m, about 0.5 s before "
-        "contact, before a feint's switch. *Deferred* = did not commit on confidence. Initiators: `nominal` (one "
+        "contact, before a feint's switch; E (deferral + decoy) is D that, until its deadline, leans its keeper "
+        "body toward a side drawn per episode (a partial dive load held with every foot on the ground, about "
+        "0.07–0.1 m of lateral base shift; never airborne, so never committed before its deadline). *Deferred* = "
+        "did not commit on confidence. Initiators: `nominal` (one "
         "aim), `feint` "
         "(one switch to the other region 0.45 s before its own nominal contact, a pre-pass of the same seed) and "
         "`reactive` (next section). "
@@ -539,6 +635,7 @@ def render_markdown(r: dict[str, Any]) -> str:
                 f"{_f(row.get('revisions_per_episode'), 2)}")
         add(f"| {name} | {pp['episodes']} | {pp['read']} | {pp['save']} [{pp['lo']}, {pp['hi']}] | {ours} |")
     add("")
+    _render_reactive(r, add)
     dg = r.get("dagger") or {}
     if dg.get("rounds"):
         add("DAgger estimator of F: " + "; ".join(

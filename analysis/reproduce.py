@@ -18,8 +18,9 @@ through :func:`analysis.dicmap.run_dicmap`, :class:`actors.matches.MatchWorker` 
 4. **DAgger** — readability of the estimator vs lead (nominal initiator, deferring keeper), and responder F's
    estimator: DAgger rounds on the reactive initiator's trajectories (round 1 against A, later rounds
    against F), each retrained on the aggregate;
-5. **matches** — responders A and D against the nominal, the scripted-feint and the reactive initiator, and F
-   against the reactive one, at β = 0.8; the fixed pair (nominal, D) at every other β for the deferral
+5. **matches** — responders A and D against the nominal, the scripted-feint and the reactive initiator, and E
+   (deferral + decoy) and F against the reactive one, at β = 0.8 (the reactive cells also give the extras of
+   :mod:`analysis.repro_reactive`: cumulative save rate, Q / σ / g_y, terminal position, read lock); the fixed pair (nominal, D) at every other β for the deferral
    coverage;
 6. **report** — ``DIR/results.json`` (every number), ``DIR/report.md``, ``DIR/figures/*.png``.
 
@@ -47,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis import repro_reactive as rx
 from analysis import repro_report as rr
 from configs.loader import ConfigError, dump, load
 from configs.schema import RunConfig
@@ -88,7 +90,11 @@ BUDGETS: dict[str, Budget] = {
 }
 #: (responder, initiator) cells at beta 0.8; F plays with the DAgger estimator.
 CELLS = (("A", "nominal"), ("A", "feint"), ("D", "nominal"), ("D", "feint"), ("early", "feint"),
-         ("A", "reactive"), ("D", "reactive"), ("F", "reactive"))
+         ("A", "reactive"), ("D", "reactive"), ("E", "reactive"), ("F", "reactive"))
+
+
+#: The responders of the reactive protocol (Table I), in the paper's order.
+REACTIVE = tuple(resp for resp, init in CELLS if init == "reactive")
 
 
 class UsageError(Exception):
@@ -189,7 +195,8 @@ def _run_dicmap(cfg: RunConfig, fig_dir: Path | None, t0: float) -> dict[str, An
 
 #: Seed blocks of the protocols (episode i of a protocol plays seed 1e6 (seed + 1) + 1e4 block + i).
 _BLOCKS = {"readability": 0, "A/nominal": 1, "A/feint": 2, "D/nominal": 3, "D/feint": 4, "A/reactive": 5,
-           "D/reactive": 6, "F/reactive": 7, "replay/0.9": 8, "replay/1": 9, "early/feint": 10}
+           "D/reactive": 6, "F/reactive": 7, "replay/0.9": 8, "replay/1": 9, "early/feint": 10,
+           "E/reactive": 11}
 
 
 def _jobs(protocol: str, n: int, initiator: str, responder: str, beta: float, seed: int,
@@ -328,6 +335,8 @@ def _results(ns: argparse.Namespace, argv: Sequence[str], b: Budget, cfg: RunCon
         "not_built": list(rr.NOT_BUILT),
         "dicmap": {f"{beta:g}": m for beta, m in sorted(beta_maps.items())},
     }
+    results["reactive"] = {name: rx.reactive_extras(by[f"{name}/reactive"], k) for name in REACTIVE
+                           if by.get(f"{name}/reactive")}
     results["sentences"] = rr.differences(results)
     return results
 

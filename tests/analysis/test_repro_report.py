@@ -150,3 +150,26 @@ def test_estimator_vs_deferral_needs_comparable_read_gains_and_a_resolved_save_g
     assert rr.check_estimator_vs_deferral(rows)["status"] == "fail"
     rows["F/reactive"] = _row(40, 47)           # save gain but no comparable read gain: fails
     assert rr.check_estimator_vs_deferral(rows)["status"] == "fail"
+
+
+def test_render_markdown_shows_e_and_the_reactive_extras() -> None:
+    from analysis import repro_reactive as rx
+
+    r = _results()
+    row = r["responders"]["A/nominal"]
+    for name in "ADEF":
+        r["responders"][f"{name}/reactive"] = {**row, "revisions_per_episode": 0.5}
+    ms = [M("save", 0, 0), M("goal", 1, 0), M("save", 1, 1)]
+    for m in ms:
+        m.index, m.crossing_y, m.keeper_y_end, m.aim_changes, m.ball_path = 0, 0.8, 0.5, (), ((0.0, 0.0),)
+    r["reactive"] = {name: rx.reactive_extras(ms, 2) for name in "EF"}
+    r["sentences"] = rr.differences(r)
+    md = rr.render_markdown(r)
+    e_row = next(line for line in md.splitlines() if line.startswith("| E | 1050"))
+    assert "not built" not in e_row and "(3/4)" in e_row
+    assert "Channel at responder commitment" in md and "g_L 0.591" in md
+    assert "| F | 3 (0) | y=0: 1.000" in md                   # Q_00 = 1/1
+    assert "Terminal keeper position" in md and "| E | 3 | 0.300 |" in md
+    assert "**State recording (F):**" in md and "Lateral prediction error: not measured" in md
+    assert "**Decoy (E vs D):**" in md
+    assert "responder E" not in "".join(rr.NOT_BUILT)
