@@ -64,7 +64,8 @@ class MatchRecord:
     ``keeper_y_end``: the keeper base's lateral position (m, world y) when the episode ended;
     ``aim_changes``: env times of the initiator's effective aim changes (decisions after the first where the
     command its body accepted changed); ``ball_path``: the ball's (x, y) at every decision from the last one
-    before contact on, then its goal-plane crossing when it has one."""
+    before contact on, then its goal-plane crossing when the ball did cross (a goal or a miss; a save's crossing
+    is the pre-block flight's, where the ball never went)."""
 
     protocol: str
     index: int
@@ -178,7 +179,8 @@ class MatchWorker:
                            responder.t_commit, switch_lead, reads, time.perf_counter() - t0, job.estimator,
                            int(res.switches), histories, responder.decoy_side,
                            float(env.data.qpos[env.scene.go2.qpos_adr[1]]), _aim_changes(env.state.log),
-                           _ball_path(env.state.log, res.t_contact, env.cfg.pitch.goal_distance, res.crossing_y))
+                           _ball_path(env.state.log, res.t_contact, env.cfg.pitch.goal_distance,
+                                      res.crossing_y if res.outcome in ("goal", "miss") else math.nan))
 
     def _contact_time(self, env: PenaltyEnv, seed: int, region: int) -> float:
         """First-contact time of the nominal episode of ``seed`` aiming at ``region`` (keeper deferring)."""
@@ -195,7 +197,7 @@ def _aim_changes(log) -> tuple[float, ...]:
 
 
 def _ball_path(log, t_contact: float, goal_x: float, crossing_y: float) -> tuple[tuple[float, float], ...]:
-    """Ball (x, y) at the decisions from the last one before contact on, plus the crossing point (if any)."""
+    """Ball (x, y) at the decisions from the last one before contact on, plus the crossing point (NaN: none)."""
     if not math.isfinite(t_contact):
         return ()
     before = [i for i, rec in enumerate(log) if rec.t < t_contact]

@@ -143,6 +143,7 @@ def state_recording(matches: Sequence[Any]) -> dict[str, Any]:
                          for a, b, c in zip(lock, fixed, commit, strict=True)],
             "read_lock_lead_s": _mean_sd(lock), "side_fixed_lead_s": _mean_sd(fixed), "commit_lead_s": _mean_sd(commit),
             "locked_after_fixed": _cj(sum(a <= b for a, b in pairs), len(pairs)),
+            "revised": _cj(sum(any(t < m.t_contact for t in m.aim_changes) for m in ep), len(ep)),
             "ball_paths": paths, "prediction_error": None,
             "prediction_error_why": "the estimator is a side classifier and predicts no crossing point"}
 

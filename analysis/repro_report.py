@@ -519,9 +519,10 @@ def _state_sentence(sr: dict[str, Any]) -> str:
             + (" — as in the paper, where every sampled episode does." if same else
                " — unlike the paper, where every sampled episode does: in the others our estimator's argmax "
                "settles before the initiator's last revision (it does not follow the late revision).")
-            + (" Our side-fixed leads are longer than the paper's because our reactive initiator often never "
-               "revises, and then its side is fixed from the start of a run-up of several seconds."
-               if fx["mean"] > 2 * pe["side_fixed_lead_s"][0] else ""))
+            + (f" Our side-fixed leads are longer than the paper's: the reactive initiator revised before contact in "
+               f"{sr['revised']['k']}/{sr['revised']['n']} F episodes, and without a revision its side counts as "
+               "fixed from the episode start, a run-up of several seconds."
+               if fx["mean"] > 2 * pe["side_fixed_lead_s"][0] and sr.get("revised") else ""))
 
 
 def render_markdown(r: dict[str, Any]) -> str:

@@ -73,5 +73,6 @@ def test_read_lock_is_the_last_argmax_change_and_side_fixed_the_last_aim_change(
     sr = rx.state_recording([m, steady, M("fall", t_contact=math.nan, ball_path=((0.0, 0.0),))])
     assert sr["read_lock_lead_s"]["n"] == 2 and sr["read_lock_lead_s"]["mean"] == pytest.approx(0.65)
     assert (sr["locked_after_fixed"]["k"], sr["locked_after_fixed"]["n"]) == (2, 2)
+    assert (sr["revised"]["k"], sr["revised"]["n"]) == (1, 2)
     assert sr["commit_lead_s"]["mean"] == pytest.approx(0.2)
     assert sr["ball_paths"] == {"fall": [[[0.0, 0.0]]]} and sr["prediction_error"] is None

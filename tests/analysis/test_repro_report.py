@@ -171,5 +171,6 @@ def test_render_markdown_shows_e_and_the_reactive_extras() -> None:
     assert "| F | 3 (0) | y=0: 1.000" in md                   # Q_00 = 1/1
     assert "Terminal keeper position" in md and "| E | 3 | 0.300 |" in md
     assert "**State recording (F):**" in md and "Lateral prediction error: not measured" in md
+    assert "revised before contact in 0/3 F episodes" in md
     assert "**Decoy (E vs D):**" in md
     assert "responder E" not in "".join(rr.NOT_BUILT)
