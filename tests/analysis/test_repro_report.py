@@ -162,6 +162,7 @@ def test_render_markdown_shows_e_and_the_reactive_extras() -> None:
     ms = [M("save", 0, 0), M("goal", 1, 0), M("save", 1, 1)]
     for m in ms:
         m.index, m.crossing_y, m.keeper_y_end, m.aim_changes, m.ball_path = 0, 0.8, 0.5, (), ((0.0, 0.0),)
+        m.estimator_reads = ((0.5, 0, 0.9), (0.3, m.side, 0.9))
     r["reactive"] = {name: rx.reactive_extras(ms, 2) for name in "EF"}
     r["sentences"] = rr.differences(r)
     md = rr.render_markdown(r)
