@@ -164,7 +164,8 @@ def _cumulative(r: dict[str, Any], out: Path) -> Path | None:
     for name, e in ex.items():
         c = e["cumulative_save"]
         color = _COLORS.get(name, "tab:gray")
-        ax.plot(np.arange(1, len(c) + 1), c, color=color, label=f"{name} ours (n = {len(c)})")
+        ax.plot(np.arange(1, len(c) + 1), c, color=color, marker="o" if len(c) < 20 else None,
+                label=f"{name} ours (n = {len(c)})")
         ax.axhline(PAPER["responders"][name]["save"], color=color, ls=":", lw=1)
     ax.set_xlabel("episode")
     ax.set_ylabel("cumulative save rate")
