@@ -41,15 +41,18 @@ def test_tiny_budget_end_to_end(tmp_path, capsys) -> None:
     assert r["estimator"]["trained_here"] is True and (out / "estimator" / "estimator.json").is_file()
     assert r["run"]["budget"] == "tiny" and r["beta_replay"]["betas"] == [0.8, 1.0]
     assert set(r["responders"]) == {"A/nominal", "A/feint", "D/nominal", "D/feint", "early/feint", "A/reactive",
-                                    "D/reactive", "F/reactive"}
+                                    "D/reactive", "E/reactive", "F/reactive"}
+    assert set(r["reactive"]) == {"A", "D", "E", "F"} and len(r["reactive"]["E"]["cumulative_save"]) == 1
     assert len(r["dagger"]["rounds"]) == 1
     assert all(row["episodes"] == 1 for row in r["responders"].values())
     assert {c["status"] for c in r["checks"].values()} <= {"pass", "fail", "not measured"}
     md = (out / "report.md").read_text()
     assert "## Mechanism checks" in md and r["run"]["commit"] in md
+    assert {"figures/cumulative_save.png", "figures/terminal_position.png", "figures/state_recording.png"} <= set(
+        r["figures"])
     for fig in r["figures"]:
         assert (out / fig).is_file() and Path(fig).suffix == ".png"
-    assert len((out / "matches.jsonl").read_text().splitlines()) == 10   # readability + 8 cells + 1 replay
+    assert len((out / "matches.jsonl").read_text().splitlines()) == 11   # readability + 9 cells + 1 replay
     before = json.loads((out / "results.json").read_text())
     assert reproduce.main(["--rerender", str(out)]) == 0          # text and figures again, same numbers
     after = json.loads((out / "results.json").read_text())
