@@ -40,7 +40,6 @@ NOT_BUILT = (
     "learned league responders/initiators under the same protocols (ours are scripted: A, D, E, early, F)",
     "league runs v1/v2, Table II and the four posterior panels from league traces",
     "the Policy-F lateral prediction error (our estimator is a side classifier and predicts no crossing point)",
-    "keyframe strips of a late revision and of an anticipatory save",
 )
 
 
@@ -687,6 +686,10 @@ def render_markdown(r: dict[str, Any]) -> str:
     add("| phase | core-s per unit (here) | paper units | core-hours |\n|---|---|---|---|")
     for name, ph in cost["phases"].items():
         add(f"| {name} | {ph['core_s_per_unit']:.2f} | {ph['paper_units']:g} | {ph['core_hours']:.2f} |")
+    add("\n## Qualitative sequences\n")
+    add("Keyframe strips of a late revision that misdirects the keeper and of an anticipatory save, cut from "
+        "MCAP recordings of real episodes: `python -m actors.keyframes --out docs/sequences` "
+        "(`docs/sequences/late_revision.png`, `docs/sequences/anticipatory_save.png`).")
     add("\n## Not built (issue 11)\n")
     for item in r["not_built"]:
         add(f"- {item}")
