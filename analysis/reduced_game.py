@@ -23,6 +23,8 @@ CLI::
     python -m analysis.reduced_game solve --p1 0.762 --p2 0.667 --pc 0.741 --k 2 [--m 0.85] [--json]
     python -m analysis.reduced_game posterior --p1 16/21 --pc 43/58 --p2 2/3 --m 0.85 \\
         [--pc-b 24/36 --m-b 0.917] [--k 2] [--draws 100000] [--seed 0] [--json]
+    python -m analysis.reduced_game from-runs RUN_A [RUN_B] [--last N] [--json]   # cells from league traces
+                                                                                  # (analysis.league_traces)
 
 Bad input is one ``error: ...`` line on stderr and exit code 2.
 """
@@ -405,6 +407,13 @@ def _build_parser() -> argparse.ArgumentParser:
     q.add_argument("--draws", type=int, default=100_000, help="accepted Monte Carlo draws (default 100000)")
     q.add_argument("--seed", type=int, default=0, help="numpy Generator seed (default 0)")
     q.add_argument("--json", action="store_true", help="print JSON")
+    f = sub.add_parser("from-runs", help="Table II from league runs' own traces (cells pooled over iterations)")
+    f.add_argument("runs", nargs="+", help="one or two league run directories (run a, run b)")
+    f.add_argument("--last", type=int, default=None, help="pool only the last N traced iterations (default all)")
+    f.add_argument("--k", type=int, default=2, help="number of terminal alternatives K (default 2)")
+    f.add_argument("--draws", type=int, default=100_000, help="accepted Monte Carlo draws (default 100000)")
+    f.add_argument("--seed", type=int, default=0, help="numpy Generator seed (default 0)")
+    f.add_argument("--json", action="store_true", help="print JSON")
     return p
 
 
@@ -457,7 +466,29 @@ def _cmd_posterior(ns: argparse.Namespace) -> str:
     if ns.seed < 0:
         raise ValueError(f"--seed: need a non-negative integer, got {ns.seed}")
     res = posterior(p1, pc, p2, m, k=k, draws=ns.draws, seed=ns.seed, pc_b=pc_b, m_b=m_b)
+    return _posterior_text(res, ns.seed, ns.json)
+
+
+def _cmd_from_runs(ns: argparse.Namespace) -> str:
+    from analysis.league_traces import pooled_cells, read_trace_rows, table_ii
+
+    if not 1 <= len(ns.runs) <= 2:
+        raise ValueError(f"from-runs takes one or two run directories, got {len(ns.runs)}")
+    runs = [pooled_cells(read_trace_rows(d), last=ns.last, name=str(d)) for d in ns.runs]
+    res = table_ii(runs, k=_check_k(ns.k, "--k"), draws=ns.draws, seed=ns.seed)
     if ns.json:
+        out = json.loads(_posterior_text(res, ns.seed, True))
+        out["cells"] = [{"run": r.name, "p1": list(r.p1), "p2": list(r.p2), "pC": list(r.pc), "m": r.m,
+                         "m_from": r.m_from, "iterations": r.iterations, "episodes": r.episodes} for r in runs]
+        return json.dumps(out)
+    head = [f"{r.name}: {r.iterations} traced iterations, {r.episodes} episodes; p1 {r.p1[0]}/{r.p1[1]}, "
+            f"p2 {r.p2[0]}/{r.p2[1]}, pC {r.pc[0]}/{r.pc[1]}, m {r.m:.3f} ({r.m_from})" for r in runs]
+    return "\n".join([*head, _posterior_text(res, ns.seed, False)])
+
+
+def _posterior_text(res: PosteriorAnalysis, seed: int, as_json: bool) -> str:
+    p1, p2, k = res.p1, res.p2, res.k
+    if as_json:
         out: dict[str, object] = _run_json(res.run_a)
         if res.run_b is not None and res.compare is not None:
             out["run_b"] = _run_json(res.run_b)
@@ -477,7 +508,7 @@ def _cmd_posterior(ns: argparse.Namespace) -> str:
         )
 
     lines = [
-        f"p1={p1} p2={p2} K={k}  {res.draws} draws (p2<p1 acceptance {res.acceptance:.2f}), seed {ns.seed}",
+        f"p1={p1} p2={p2} K={k}  {res.draws} draws (p2<p1 acceptance {res.acceptance:.2f}), seed {seed}",
         line("run a", res.run_a),
     ]
     if res.run_b is not None and res.compare is not None:
@@ -494,7 +525,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point; returns the exit code (0, or 2 on bad input with one ``error:`` line on stderr)."""
     ns = _build_parser().parse_args(argv)
     try:
-        text = _cmd_solve(ns) if ns.cmd == "solve" else _cmd_posterior(ns)
+        text = {"solve": _cmd_solve, "posterior": _cmd_posterior, "from-runs": _cmd_from_runs}[ns.cmd](ns)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

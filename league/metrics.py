@@ -5,7 +5,8 @@ Pure functions of :class:`actors.rollout.EpisodeStats` (the league run, ``league
 
 - ``save_rate`` {value, lo, hi, k, n}: every outcome but a goal counts for the responder (Jeffreys 95 %);
 - ``outcomes``: counts of goal / save / miss / fall / timeout;
-- ``concentration_m``: the share of the more frequent realized side among episodes that ended in a region;
+- ``concentration_m``: the share of the more frequent realized side among episodes that ended in a region,
+  and ``side_counts``: those episodes per region;
 - ``revisions_per_episode``: aim changes the shooter's body could still act on (before contact);
 - ``coverage_cells``: the observational p̃1, p̃2, p̃C — save counts of the episodes whose keeper was, at the
   first foot–ball contact, committed to the ball's side (``p1``), to the other side (``p2``) or still in its
@@ -68,6 +69,12 @@ def concentration(episodes: Sequence[EpisodeStats], num_regions: int) -> float |
     return float(np.bincount(sides, minlength=num_regions).max() / len(sides))
 
 
+def side_counts(episodes: Sequence[EpisodeStats], num_regions: int) -> list[int]:
+    """Episodes per realized region (those that ended in one), so runs can pool the concentration exactly."""
+    sides = [e.side for e in episodes if 0 <= e.side < num_regions]
+    return [int(c) for c in np.bincount(np.array(sides, dtype=int), minlength=num_regions)]
+
+
 def episode_metrics(episodes: Sequence[EpisodeStats], num_regions: int) -> dict[str, Any]:
     """The module docstring's metrics for ``episodes`` (JSON-able)."""
     n = len(episodes)
@@ -81,6 +88,7 @@ def episode_metrics(episodes: Sequence[EpisodeStats], num_regions: int) -> dict[
         "save_rate": rate(sum(e.saved for e in episodes), n),
         "outcomes": outcome_counts(episodes),
         "concentration_m": concentration(episodes, num_regions),
+        "side_counts": side_counts(episodes, num_regions),
         "revisions_per_episode": float(np.mean([e.switches for e in episodes])) if n else None,
         "coverage_cells": cells,
         "responder_wait": wait,
@@ -88,4 +96,4 @@ def episode_metrics(episodes: Sequence[EpisodeStats], num_regions: int) -> dict[
     }
 
 
-__all__ = ["CELLS", "concentration", "episode_metrics", "outcome_counts", "rate"]
+__all__ = ["CELLS", "concentration", "episode_metrics", "outcome_counts", "rate", "side_counts"]

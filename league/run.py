@@ -247,7 +247,8 @@ def metrics_line(lg: League, stats: IterationStats, wall: float, it_wall: float)
     if lg.trace:
         t = lg.trace
         line.update({"trace_save_rate": t["save_rate"], "trace_outcomes": t["outcomes"],
-                     "concentration_m": t["concentration_m"], "revisions_per_episode": t["revisions_per_episode"],
+                     "concentration_m": t["concentration_m"], "side_counts": t.get("side_counts"),
+                     "revisions_per_episode": t["revisions_per_episode"],
                      "coverage_cells": t["coverage_cells"], "responder_wait": t["responder_wait"],
                      "responder_read": t["responder_read"]})
     for role, metrics in rep.learner.items():

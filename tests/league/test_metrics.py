@@ -29,6 +29,7 @@ def test_counts_and_rates():
     assert m["save_rate"]["lo"] < 0.7 < m["save_rate"]["hi"]
     assert m["outcomes"] == {"goal": 3, "save": 6, "miss": 1, "fall": 0, "timeout": 0}
     assert m["concentration_m"] == pytest.approx(5 / 9)              # sides 0 x5, 1 x4; the miss is left out
+    assert m["side_counts"] == [5, 4]
     assert m["revisions_per_episode"] == pytest.approx((3 * 2 + 2 * 4) / 10)
     cells = m["coverage_cells"]
     assert (cells["p1"]["k"], cells["p1"]["n"]) == (3, 3)
