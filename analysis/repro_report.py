@@ -34,11 +34,63 @@ PAPER: dict[str, Any] = {
                    "E": {"episodes": 1050, "read": 0.456, "save": 0.422, "lo": 0.392, "hi": 0.452},
                    "F": {"episodes": 1041, "read": 0.722, "save": 0.472, "lo": 0.442, "hi": 0.502}},
     "feint": {"deferral": 0.736, "follow_early_read": 0.502},
+    "league_table_ii": {"p1": "16/21", "p2": "2/3", "runs": {
+        "v1": {"pC": "43/58", "m": 0.850, "mu_bar": [0.86, 0.50, 1.00], "gain": [0.000, 0.000, 0.112], "p_m_gt_mu": 0.51},
+        "v2": {"pC": "24/36", "m": 0.917, "mu_bar": [0.57, 0.50, 1.00], "gain": [0.042, 0.000, 0.191], "p_m_gt_mu": 0.78}}},
 }
+
+
+def league_table_markdown(t: dict[str, Any]) -> list[str]:
+    """The Table II section from ``results["league_table_ii"]`` (written by ``reproduce --league-table``)."""
+    paper = PAPER["league_table_ii"]
+    out = ["\n## League runs: Table II from their own traces\n",
+           "Coverage cells pooled over every traced iteration of each league run (the keeper's body at first "
+           "contact: committed to the ball's side p̃1, to the other side p̃2, still ready p̃C), p̃1 and p̃2 shared "
+           f"across runs, Jeffreys posteriors through μ̄ and Expl(m) ({t['draws']} draws, seed {t['seed']}; "
+           "`python -m analysis.reduced_game from-runs RUN...`). "
+           f"Pooled p̃1 = {t['p1']}, p̃2 = {t['p2']} (paper {paper['p1']}, {paper['p2']}).\n",
+           "| run | directory | traced iterations / episodes | p̃C paper | p̃C ours | m paper | m ours | "
+           "μ̄ paper | μ̄ ours [95 % CrI] | gain paper | gain ours | P(m > μ̄) paper | ours |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for label, run in t["runs"].items():
+        pp = paper["runs"].get(label, {})
+        mu, g = run["mu_bar"], run["gain"]
+        pmu = f"{pp['mu_bar'][0]:.2f} [{pp['mu_bar'][1]:.2f}, {pp['mu_bar'][2]:.2f}]" if pp else "—"
+        pg = f"{pp['gain'][0]:.3f} [{pp['gain'][1]:.3f}, {pp['gain'][2]:.3f}]" if pp else "—"
+        out.append(f"| {label} | `{run['dir']}` | {run['iterations']} / {run['episodes']} | {pp.get('pC', '—')} | "
+                   f"{run['pC']} | {pp.get('m', '—')} | {run['m']:.3f} | {pmu} | "
+                   f"{mu['median']:.2f} [{mu['lo']:.2f}, {mu['hi']:.2f}] | {pg} | "
+                   f"{g['median']:.3f} [{g['lo']:.3f}, {g['hi']:.3f}] | {pp.get('p_m_gt_mu', '—')} | "
+                   f"{run['p_m_gt_mu']:.2f} |")
+    for label in paper["runs"]:
+        if label not in t["runs"]:
+            out.append(f"\n**{label} not run here**: Table II compares {', '.join(paper['runs'])}; this report has "
+                       f"{', '.join(t['runs'])} only.")
+    if "compare" in t:
+        c = t["compare"]
+        out.append(f"\nRun b vs run a: P(p̃C lower) = {c['p_pc_lower']:.2f}, P(μ̄ lower) = {c['p_mu_lower']:.2f}, "
+                   f"P(gain higher) = {c['p_gain_higher']:.2f} (paper v2 vs v1: 0.78, 0.87, 0.74).")
+    out.append("\n**Differs:** the cells are the league's own, so they carry what the league learned: "
+               + t["sentence"])
+    if t.get("figure"):
+        out.append(f"\n![league posterior]({t['figure']})")
+    return out
+
+
+def league_table_sentence(t: dict[str, Any]) -> str:
+    """A plain sentence on what the pooled cells say about the learned keeper."""
+    k1, n1 = (int(x) for x in t["p1"].split("/"))
+    k2, n2 = (int(x) for x in t["p2"].split("/"))
+    ready = sum(int(r["pC"].split("/")[1]) for r in t["runs"].values())
+    total = n1 + n2 + ready
+    return (f"of the {total} traced episodes that fall in a cell the keeper was committed to the wrong side at contact in {n2} "
+            f"({n2 / total:.0%}) and still ready in {ready} ({ready / total:.0%}); committed to the ball's side it "
+            f"saved {k1}/{n1}. The league's keeper has not learned to wait (issue 10), so the posterior is wide "
+            "and says little about the concentration ceiling, unlike the paper's runs.")
 
 NOT_BUILT = (
     "learned league responders/initiators under the same protocols (ours are scripted: A, D, E, early, F)",
-    "league runs v1/v2, Table II and the four posterior panels from league traces",
+    "league run v2 (β 0.9) for Table II (`reproduce --league-table DIR RUN_V1 RUN_V2` takes it once run)",
     "the Policy-F lateral prediction error (our estimator is a side classifier and predicts no crossing point)",
 )
 
@@ -686,6 +738,9 @@ def render_markdown(r: dict[str, Any]) -> str:
     add("| phase | core-s per unit (here) | paper units | core-hours |\n|---|---|---|---|")
     for name, ph in cost["phases"].items():
         add(f"| {name} | {ph['core_s_per_unit']:.2f} | {ph['paper_units']:g} | {ph['core_hours']:.2f} |")
+    if r.get("league_table_ii"):
+        for line in league_table_markdown(r["league_table_ii"]):
+            add(line)
     add("\n## Qualitative sequences\n")
     add("Keyframe strips of a late revision that misdirects the keeper and of an anticipatory save, cut from "
         "MCAP recordings of real episodes: `python -m actors.keyframes --out docs/sequences` "

@@ -3,6 +3,7 @@
     python -m analysis.reproduce --budget tiny|small|paper --out DIR [--force] [--config FILE]
         [--estimator DIR] [--workers N] [--backend serial|process|ray] [--ray-address ADDR] [key=value ...]
     python -m analysis.reproduce --rerender DIR      # report.md and figures again from DIR/results.json
+    python -m analysis.reproduce --league-table DIR RUN_V1 [RUN_V2]   # Table II from league runs' traces
 
 A thin entry point: the rollouts run on the workers of the game layer (:class:`actors.probe.ProbePool`
 through :func:`analysis.dicmap.run_dicmap`, :class:`actors.matches.MatchWorker` on
@@ -392,9 +393,54 @@ def rerender(directory: Path) -> int:
     return 0
 
 
+def league_table(directory: Path, runs: Sequence[str], draws: int = 100_000, seed: int = 0) -> int:
+    """Add Table II from league runs' own traces (``v1`` = the first run, ``v2`` = the second) to a finished
+    report's ``results.json``, draw its posterior panels, and re-render (no simulation)."""
+    from analysis.dicmap import posterior_draws
+    from analysis.dicmap_figures import _posterior_figure
+    from analysis.league_traces import pooled_cells, read_trace_rows, table_ii
+    from analysis.stats import Count
+
+    path = directory / "results.json"
+    if not path.is_file():
+        print(f"error: {path} not found (run the reproduction first)", file=sys.stderr)
+        return 2
+    try:
+        cells = [pooled_cells(read_trace_rows(d), name=str(d)) for d in runs]
+        res = table_ii(cells, draws=draws, seed=seed)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    results = json.loads(path.read_text())
+    summ = lambda x: {"median": x.median, "lo": x.lo, "hi": x.hi}      # noqa: E731
+    table: dict[str, Any] = {"p1": f"{res.p1.k}/{res.p1.n}", "p2": f"{res.p2.k}/{res.p2.n}", "draws": draws,
+                             "seed": seed, "runs": {}}
+    for label, c, run in zip(("v1", "v2"), cells, (res.run_a, res.run_b), strict=False):
+        table["runs"][label] = {"dir": c.name, "iterations": c.iterations, "episodes": c.episodes,
+                                "pC": f"{c.pc[0]}/{c.pc[1]}", "m": c.m, "m_from": c.m_from,
+                                "mu_bar": summ(run.mu_bar), "gain": summ(run.gain), "p_m_gt_mu": run.p_m_gt_mu}
+    if res.compare is not None:
+        table["compare"] = {"p_pc_lower": res.compare.p_pc_lower, "p_mu_lower": res.compare.p_mu_lower,
+                            "p_gain_higher": res.compare.p_gain_higher}
+    table["sentence"] = rr.league_table_sentence(table)
+    fig_dir = directory / "figures" / "league"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    draws_a = posterior_draws(res.p1, res.p2, Count(*cells[0].pc), cells[0].m, res.k, min(draws, 20_000), seed)
+    table["figure"] = str(_posterior_figure(draws_a, cells[0].m, res.k, fig_dir).relative_to(directory))
+    results["league_table_ii"] = table
+    path.write_text(json.dumps(results, indent=2) + "\n")
+    return rerender(directory)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point (module docstring); returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--league-table"]:
+        if not 3 <= len(argv) <= 4:
+            print("error: --league-table takes a report directory and one or two league run directories",
+                  file=sys.stderr)
+            return 2
+        return league_table(Path(argv[1]), argv[2:])
     if argv[:1] == ["--rerender"]:
         if len(argv) != 2:
             print("error: --rerender takes one run directory", file=sys.stderr)

@@ -58,6 +58,31 @@ def test_tiny_budget_end_to_end(tmp_path, capsys) -> None:
     after = json.loads((out / "results.json").read_text())
     assert after["responders"] == before["responders"] and after["run"]["rendered_by"]
     assert "rendered from its results.json" in (out / "report.md").read_text()
+    # Table II from a league run's own traces (hand-made metrics rows: the counts must come through as given)
+    league = tmp_path / "league"
+    league.mkdir()
+    rows = [{"iteration": i, "coverage_cells": {"p1": {"k": 3, "n": 4}, "p2": {"k": 0, "n": 2}, "pC": {"k": 5, "n": 6}},
+             "side_counts": [8, 4], "concentration_m": 8 / 12, "trace_outcomes": {"goal": 4, "save": 8}} for i in (1, 2)]
+    (league / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    assert reproduce.main(["--league-table", str(out), str(league)]) == 0
+    t = json.loads((out / "results.json").read_text())["league_table_ii"]
+    assert (t["p1"], t["p2"], t["runs"]["v1"]["pC"]) == ("6/8", "0/4", "10/12")
+    assert t["runs"]["v1"]["m"] == pytest.approx(16 / 24) and (out / t["figure"]).is_file()
+    md = (out / "report.md").read_text()
+    assert "## League runs: Table II from their own traces" in md and "| v1 |" in md and "v2 not run here" in md
+    assert json.loads((out / "results.json").read_text())["responders"] == before["responders"]
+
+
+def test_league_table_refuses_runs_without_traces(tmp_path, capsys) -> None:
+    (tmp_path / "rep").mkdir()
+    (tmp_path / "rep" / "results.json").write_text("{}")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "metrics.jsonl").write_text('{"iteration": 1}\n')
+    assert reproduce.main(["--league-table", str(tmp_path / "rep"), str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no iteration with a trace" in err[0]
+    assert (tmp_path / "rep" / "results.json").read_text() == "{}"           # nothing written
+    assert reproduce.main(["--league-table", str(tmp_path / "rep")]) == 2
 
 
 def test_rerender_needs_a_results_file(tmp_path, capsys) -> None:
