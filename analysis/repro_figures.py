@@ -222,7 +222,7 @@ def _state(r: dict[str, Any], out: Path) -> Path | None:
                yerr=[pe["read_lock_lead_s"][1]], fmt="o", mfc="none", color="tab:red", label="paper (mean ± sd)")
     b.set_xlabel("side-fixed lead before contact (s)")
     b.set_ylabel("read-lock lead before contact (s)")
-    b.set_title("(b) F: below the diagonal, the read locks after the side is fixed")
+    b.set_title("(b) F: below the diagonal, the read\nlocks after the side is fixed", fontsize=10)
     b.legend(fontsize=7)
     return _save(fig, out / "state_recording.png")
 
