@@ -148,11 +148,31 @@ def state_recording(matches: Sequence[Any]) -> dict[str, Any]:
             "prediction_error_why": "the estimator is a side classifier and predicts no crossing point"}
 
 
+def decoy_breakdown(matches: Sequence[Any], k: int) -> dict[str, Any] | None:
+    """For a decoy responder (E), per side it leaned toward: episodes, the ball ending on the *other* side
+    (the initiator drawn away), the responder reading the side it leaned to, and reading correctly.
+    None when no match has a decoy."""
+    _check_k(k)
+    ep = [m for m in matches if getattr(m, "decoy_side", -1) >= 0]
+    if not ep:
+        return None
+    out: dict[str, Any] = {}
+    for b in range(k):
+        g = [m for m in ep if m.decoy_side == b]
+        ended = [m for m in g if 0 <= m.side < k]
+        out[str(b)] = {"episodes": len(g),
+                       "ball_away_from_lean": _cj(sum(m.side != b for m in ended), len(ended)),
+                       "read_lean_side": _cj(sum(m.read == b for m in g), len(g)),
+                       "read_correct": _cj(sum(m.read == m.side for m in ended), len(ended))}
+    return out
+
+
 def reactive_extras(matches: Sequence[Any], k: int) -> dict[str, Any]:
     """Every extra of one responder's reactive-protocol cell (the functions above)."""
     return {"cumulative_save": cumulative_save(matches), "class_conditional": class_conditional(matches, k),
-            "terminal": terminal_position(matches), "state_recording": state_recording(matches)}
+            "terminal": terminal_position(matches), "state_recording": state_recording(matches),
+            "decoy": decoy_breakdown(matches, k)}
 
 
-__all__ = ["LEVEL", "PAPER_EXTRAS", "PATHS_PER_EVENT", "class_conditional", "cumulative_save",
+__all__ = ["LEVEL", "PAPER_EXTRAS", "PATHS_PER_EVENT", "class_conditional", "cumulative_save", "decoy_breakdown",
            "reactive_extras", "read_lock_lead", "side_fixed_lead", "state_recording", "terminal_position"]

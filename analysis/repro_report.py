@@ -372,7 +372,25 @@ def _reactive_why(ra: dict[str, Any]) -> str:
                > (f.get("save") or {}).get("value", 0) else ""))
 
 
-def _decoy_sentence(ra: dict[str, Any]) -> str:
+def _lean_sentence(decoy: dict[str, Any] | None) -> str:
+    """What E's lean did, per side it leaned to: where the ball went, and what E's own estimator read."""
+    if not decoy:
+        return ""
+    parts = []
+    for side, c in decoy.items():
+        away, lean, ok = c["ball_away_from_lean"], c["read_lean_side"], c["read_correct"]
+        if not c["episodes"] or away is None:
+            continue
+        parts.append(f"leaning to region {side} ({c['episodes']} episodes) the ball ended on the other side in "
+                     f"{away['k']}/{away['n']}, E read the side it leaned to in {lean['k']}/{lean['n']} and the "
+                     f"right side in {ok['k']}/{ok['n']}")
+    if not parts:
+        return ""
+    return (" Per lean: " + "; ".join(parts) + ". Where E's read follows its own lean, the frozen estimator "
+            "(trained against a still, deferring keeper) is reading a keeper base and command it never saw.")
+
+
+def _decoy_sentence(ra: dict[str, Any], rx: dict[str, Any] | None = None) -> str:
     """E against D on the reactive protocol: what the decoy changed (revisions drawn, read, save)."""
     e, d = ra.get("E/reactive"), ra.get("D/reactive")
     if not e or not d or e.get("save") is None or d.get("save") is None:
@@ -383,10 +401,9 @@ def _decoy_sentence(ra: dict[str, Any]) -> str:
             f"revisions per episode against D's {_f(d.get('revisions_per_episode'), 2)}; E saves "
             f"{e['save']['value']:.3f} against D's {d['save']['value']:.3f} (paper {pe['save']} vs {pd['save']}: "
             "the decoy helps there)" + ("; here too." if up else
-                                        "; here it does not. Two causes we have not separated: the lean moves "
-                                        "the base about 0.07–0.1 m, at the reactive initiator's 0.1 m "
-                                        "trigger, and a dive toward the other side starts from the lean's "
-                                        "pose."))
+                                        "; here it does not. The lean moves the base about 0.07–0.1 m (the "
+                                        "reactive initiator's trigger is 0.1 m), and a dive toward the other "
+                                        "side starts from the lean's pose.")) + _lean_sentence(((rx or {}).get("E") or {}).get("decoy"))
 
 
 def _commit_sentence(name: str, lead: float | None, switch_lead: float = 0.45) -> str:
@@ -455,7 +472,7 @@ def differences(r: dict[str, Any]) -> list[str]:
                 f"{x} read {pa[x]['read']}, save {pa[x]['save']}" for x in "ADF") + "). Our responders are "
             "scripted over a model-based keeper and our reactive initiator is a scripted rule, not the paper's "
             "learned policies, so the levels are not expected to match." + _reactive_why(ra))
-    e_sentence = _decoy_sentence(ra)
+    e_sentence = _decoy_sentence(ra, r.get("reactive"))
     if e_sentence:
         out.append(e_sentence)
     if cells["F"] is None:

@@ -25,6 +25,7 @@ class M:
     estimator_reads: tuple = ()
     aim_changes: tuple = ()
     ball_path: tuple = ()
+    decoy_side: int = -1
 
 
 def test_cumulative_save_runs_in_episode_order() -> None:
@@ -76,3 +77,20 @@ def test_read_lock_is_the_last_argmax_change_and_side_fixed_the_last_aim_change(
     assert (sr["revised"]["k"], sr["revised"]["n"]) == (1, 2)
     assert sr["commit_lead_s"]["mean"] == pytest.approx(0.2)
     assert sr["ball_paths"] == {"fall": [[[0.0, 0.0]]]} and sr["prediction_error"] is None
+
+
+def test_decoy_breakdown_counts_per_lean_where_the_ball_went_and_what_was_read() -> None:
+    # leaning to 1: the ball ends on side 0 three times (read 1 each time), on side 1 once (read 1);
+    # leaning to 0: side 1 twice, read correctly; no-decoy matches are ignored
+    ms = ([M("goal", 0, 1, decoy_side=1)] * 3 + [M("save", 1, 1, decoy_side=1)]
+          + [M("save", 1, 1, decoy_side=0)] * 2 + [M("save", 0, 0)])
+    d = rx.decoy_breakdown(ms, 2)
+    assert d["1"]["episodes"] == 4 and (d["1"]["ball_away_from_lean"]["k"], d["1"]["ball_away_from_lean"]["n"]) == (3, 4)
+    assert d["1"]["read_lean_side"]["k"] == 4 and d["1"]["read_correct"]["k"] == 1
+    assert d["0"]["ball_away_from_lean"]["k"] == 2 and d["0"]["read_correct"]["k"] == 2
+    assert rx.decoy_breakdown([M("save", 0, 0)], 2) is None
+    from analysis.repro_report import _lean_sentence
+
+    text = _lean_sentence(d)
+    assert "leaning to region 1 (4 episodes) the ball ended on the other side in 3/4" in text
+    assert "read the side it leaned to in 4/4 and the right side in 1/4" in text
