@@ -1,4 +1,4 @@
-# The embedded default: a real, short league on one machine (≤ 15 min on 2 cores).
+# The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores; measured ≈ 47 min, docs/RESULTS.md).
 # `make run` trains the frozen intent estimator into runs/estimator first if it is missing.
 # The responder starts neutral (a uniform first policy): no hand-set prior.
 seed: 0
