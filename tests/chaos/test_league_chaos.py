@@ -85,18 +85,20 @@ def test_rollout_workers_killed_on_ray_are_replaced_and_their_episodes_counted(t
     assert [x["iteration"] for x in lines] == list(range(1, iterations + 1))
     assert lines[-1]["lost_episodes"] == summary["lost_episodes"]   # ... in the run's metrics too
     share = per_iter // workers
-    prev_eps = 0
+    prev_eps = prev_lost = 0
     for x in lines:
-        trained = x["episodes"] - prev_eps
-        prev_eps = x["episodes"]
+        trained, lost = x["episodes"] - prev_eps, x["lost_episodes"] - prev_lost
+        prev_eps, prev_lost = x["episodes"], x["lost_episodes"]
         # a chunk is applied whole or not at all: the episodes an iteration trained on are whole requests
         assert trained % share == 0 and 0 <= trained <= 2 * per_iter, (SEED, x)
+        # every episode missing from an iteration's training is counted as lost in that iteration (lost
+        # evaluation episodes, replayed, are counted too, so the count may be larger)
+        assert trained + lost >= 2 * per_iter, (SEED, x)
         for role in ("initiator", "responder"):                     # the learners kept learning, finitely
             for k, v in x.items():
                 if k.startswith(f"{role}/") and isinstance(v, float):
                     assert np.isfinite(v), (SEED, k, v)
     assert lines[-1]["episodes"] + summary["lost_episodes"] >= iterations * 2 * per_iter
-    assert lines[-1]["episodes"] < iterations * 2 * per_iter        # the kills did cost episodes
     now = {int(p.read_text()) for p in (d / "workers").glob("worker-*.pid")}
     assert not now & set(killed)                                    # fresh workers took over
 

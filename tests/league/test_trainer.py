@@ -1,0 +1,56 @@
+"""train_iteration's accounting of a dead worker: its request's episodes are counted lost for the role that
+asked, and the update trains on the answered requests only (the chaos suite kills real Ray workers, but a kill
+that lands between requests costs no rollout; this checks the rollout path every time)."""
+
+from types import SimpleNamespace
+
+from actors.workers import Lost
+from league.trainer import train_iteration
+
+
+class _Group:
+    num_workers = 2
+
+    def __init__(self, lose: set[int]):
+        self.lose, self.requests = lose, []
+
+    def map(self, method, reqs, split=False, progress=None):
+        assert method == "collect" and split
+        self.requests = list(reqs)
+        return [Lost(i % 2, i, "killed") if i in self.lose else (SimpleNamespace(episodes=[]), f"payload-{i}")
+                for i in range(len(reqs))]
+
+
+class _Learner:
+    def __init__(self):
+        self.updates = []
+
+    def call(self, name):
+        return {"version": 3, "weights": {}}[name]
+
+    def submit(self, name, payloads):
+        assert name == "update"
+        self.updates.append(list(payloads))
+        return len(payloads)
+
+    def result(self, n):
+        return {"batches": n}
+
+
+def test_a_lost_request_counts_its_episodes_for_its_role_and_the_rest_still_train():
+    group = _Group(lose={1})                          # requests: initiator w0, initiator w1, responder w0, w1
+    learners = {"initiator": _Learner(), "responder": _Learner()}
+    out, _ = train_iteration(group, learners, {"initiator": None, "responder": None}, episodes=7, seed=(0, 2, 1))
+    shares = [r.episodes for r in group.requests]
+    assert shares == [4, 3, 4, 3]                      # split over the two workers, per role
+    assert out["initiator"].lost == 3 and out["responder"].lost == 0
+    assert learners["initiator"].updates == [["payload-0"]]
+    assert learners["responder"].updates == [["payload-2", "payload-3"]]
+    assert out["responder"].metrics == {"batches": 2}
+
+
+def test_a_role_whose_requests_are_all_lost_is_not_updated():
+    group = _Group(lose={0, 1})
+    learners = {"initiator": _Learner(), "responder": _Learner()}
+    out, _ = train_iteration(group, learners, {"initiator": None, "responder": None}, episodes=4, seed=(0, 2, 1))
+    assert out["initiator"].lost == 4 and learners["initiator"].updates == [] and not out["initiator"].metrics
