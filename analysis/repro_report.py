@@ -85,12 +85,16 @@ def league_table_sentence(t: dict[str, Any]) -> str:
     total = n1 + n2 + ready
     return (f"of the {total} traced episodes that fall in a cell the keeper was committed to the wrong side at contact in {n2} "
             f"({n2 / total:.0%}) and still ready in {ready} ({ready / total:.0%}); committed to the ball's side it "
-            f"saved {k1}/{n1}. The league's keeper has not learned to wait (issue 10), so the posterior is wide "
-            "and says little about the concentration ceiling, unlike the paper's runs.")
+            f"saved {k1}/{n1}. The league's keeper has not learned to wait (issue 10)"
+            + (": with p̃C at 0 in every run the ceiling μ̄ sits at its uniform bound 1/K, so the posterior says "
+               "what the learned keeper does (its deferral is worth nothing), not what the body allows (DIC-Map's "
+               "interventional p_C)." if all(r["pC"].startswith("0/") for r in t["runs"].values()) else
+               ", so these cells say what the learned keeper does rather than what the body allows."))
 
+V2_NOT_RUN = "league run v2 (β 0.9) for Table II (`reproduce --league-table DIR RUN_V1 RUN_V2` takes it once run)"
 NOT_BUILT = (
     "learned league responders/initiators under the same protocols (ours are scripted: A, D, E, early, F)",
-    "league run v2 (β 0.9) for Table II (`reproduce --league-table DIR RUN_V1 RUN_V2` takes it once run)",
+    V2_NOT_RUN,
     "the Policy-F lateral prediction error (our estimator is a side classifier and predicts no crossing point)",
 )
 

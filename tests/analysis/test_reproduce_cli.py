@@ -71,6 +71,11 @@ def test_tiny_budget_end_to_end(tmp_path, capsys) -> None:
     md = (out / "report.md").read_text()
     assert "## League runs: Table II from their own traces" in md and "| v1 |" in md and "v2 not run here" in md
     assert json.loads((out / "results.json").read_text())["responders"] == before["responders"]
+    assert reproduce.main(["--league-table", str(out), str(league), str(league)]) == 0     # v1 and v2
+    r2 = json.loads((out / "results.json").read_text())
+    assert set(r2["league_table_ii"]["runs"]) == {"v1", "v2"} and r2["league_table_ii"]["p1"] == "12/16"
+    assert not any("league run v2" in x for x in r2["not_built"])
+    assert "v2 not run here" not in (out / "report.md").read_text()
 
 
 def test_league_table_refuses_runs_without_traces(tmp_path, capsys) -> None:
