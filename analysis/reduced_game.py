@@ -428,7 +428,8 @@ def _summary_json(s: Summary) -> dict[str, float]:
     return {"median": s.median, "lo": s.lo, "hi": s.hi}
 
 
-def _run_json(run: RunPosterior) -> dict[str, object]:
+def run_json(run: RunPosterior) -> dict[str, object]:
+    """``mu_bar`` and ``gain`` (median, lo, hi) and ``p_m_gt_mu`` of one run."""
     return {"mu_bar": _summary_json(run.mu_bar), "gain": _summary_json(run.gain), "p_m_gt_mu": run.p_m_gt_mu}
 
 
@@ -477,7 +478,7 @@ def _cmd_from_runs(ns: argparse.Namespace) -> str:
     runs = [pooled_cells(read_trace_rows(d), last=ns.last, name=str(d)) for d in ns.runs]
     res = table_ii(runs, k=_check_k(ns.k, "--k"), draws=ns.draws, seed=ns.seed)
     if ns.json:
-        out = json.loads(_posterior_text(res, ns.seed, True))
+        out = posterior_json(res)
         out["cells"] = [{"run": r.name, "p1": list(r.p1), "p2": list(r.p2), "pC": list(r.pc), "m": r.m,
                          "m_from": r.m_from, "iterations": r.iterations, "episodes": r.episodes} for r in runs]
         return json.dumps(out)
@@ -486,19 +487,24 @@ def _cmd_from_runs(ns: argparse.Namespace) -> str:
     return "\n".join([*head, _posterior_text(res, ns.seed, False)])
 
 
+def posterior_json(res: PosteriorAnalysis) -> dict[str, object]:
+    """The CLI's JSON of a posterior analysis: run a's summaries, and ``run_b`` / ``compare`` for a second run."""
+    out: dict[str, object] = run_json(res.run_a)
+    if res.run_b is not None and res.compare is not None:
+        out["run_b"] = run_json(res.run_b)
+        out["compare"] = {
+            "p_pc_lower": res.compare.p_pc_lower,
+            "p_mu_lower": res.compare.p_mu_lower,
+            "p_mu_not_higher": res.compare.p_mu_not_higher,
+            "p_gain_higher": res.compare.p_gain_higher,
+        }
+    return out
+
+
 def _posterior_text(res: PosteriorAnalysis, seed: int, as_json: bool) -> str:
     p1, p2, k = res.p1, res.p2, res.k
     if as_json:
-        out: dict[str, object] = _run_json(res.run_a)
-        if res.run_b is not None and res.compare is not None:
-            out["run_b"] = _run_json(res.run_b)
-            out["compare"] = {
-                "p_pc_lower": res.compare.p_pc_lower,
-                "p_mu_lower": res.compare.p_mu_lower,
-                "p_mu_not_higher": res.compare.p_mu_not_higher,
-                "p_gain_higher": res.compare.p_gain_higher,
-            }
-        return json.dumps(out)
+        return json.dumps(posterior_json(res))
 
     def line(name: str, run: RunPosterior) -> str:
         mu, g = run.mu_bar, run.gain

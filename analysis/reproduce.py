@@ -400,6 +400,7 @@ def league_table(directory: Path, runs: Sequence[str], draws: int = 100_000, see
     from analysis.dicmap import posterior_draws
     from analysis.dicmap_figures import _posterior_figure
     from analysis.league_traces import pooled_cells, read_trace_rows, table_ii
+    from analysis.reduced_game import run_json
     from analysis.stats import Count
 
     path = directory / "results.json"
@@ -413,13 +414,11 @@ def league_table(directory: Path, runs: Sequence[str], draws: int = 100_000, see
         print(f"error: {err}", file=sys.stderr)
         return 2
     results = json.loads(path.read_text())
-    summ = lambda x: {"median": x.median, "lo": x.lo, "hi": x.hi}      # noqa: E731
     table: dict[str, Any] = {"p1": f"{res.p1.k}/{res.p1.n}", "p2": f"{res.p2.k}/{res.p2.n}", "draws": draws,
                              "seed": seed, "runs": {}}
     for label, c, run in zip(("v1", "v2"), cells, (res.run_a, res.run_b), strict=False):
         table["runs"][label] = {"dir": c.name, "iterations": c.iterations, "episodes": c.episodes,
-                                "pC": f"{c.pc[0]}/{c.pc[1]}", "m": c.m, "m_from": c.m_from,
-                                "mu_bar": summ(run.mu_bar), "gain": summ(run.gain), "p_m_gt_mu": run.p_m_gt_mu}
+                                "pC": f"{c.pc[0]}/{c.pc[1]}", "m": c.m, "m_from": c.m_from, **run_json(run)}
     if res.compare is not None:
         table["compare"] = {"p_pc_lower": res.compare.p_pc_lower, "p_mu_lower": res.compare.p_mu_lower,
                             "p_gain_higher": res.compare.p_gain_higher}
