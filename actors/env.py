@@ -5,7 +5,8 @@ PettingZoo ParallelEnv conventions: agents ``initiator`` (the G1 shooter) and ``
 
 One ``step`` is one strategic decision (10 Hz by default). Inside it each S-WBC ticks at the control rate
 (50 Hz) and physics runs at 500 Hz. Actions: the initiator picks an aim region ``k`` (Discrete(K)); the
-responder picks ``0`` = defer or ``k + 1`` = cover region ``k`` (Discrete(K + 1)). ``step_commands`` takes
+responder picks ``0`` = wait or ``k + 1`` = cover region ``k`` (Discrete(K + 1)); waiting is ``defer`` (back to
+the ready stance) or, with ``env.wait_action: keep``, leaving the command in force. ``step_commands`` takes
 skill commands directly (continuous targets, scripted revisions, DIC-Map branches).
 
 Observations are histories of decision-rate frames, shape ``(history_len, frame_dim)``, oldest first. The
@@ -272,7 +273,10 @@ class PenaltyEnv(ParallelEnv):
         if not 0 <= a_r <= self._k:
             raise ValueError(f"responder action {a_r} outside 0..{self._k}")
         shooter_cmd = ShooterCommand(float(self._centers[a_i]))
-        keeper_cmd = KeeperCommand("defer") if a_r == 0 else KeeperCommand("cover", float(self._centers[a_r - 1]))
+        if a_r:
+            keeper_cmd: KeeperCommand | None = KeeperCommand("cover", float(self._centers[a_r - 1]))
+        else:   # action 0: defer, or keep the command in force (env.wait_action)
+            keeper_cmd = KeeperCommand("defer") if self.cfg.wait_action == "defer" else None
         return self.step_commands(shooter_cmd, keeper_cmd)
 
     def step_commands(self, shooter_cmd: ShooterCommand | None = None, keeper_cmd: KeeperCommand | None = None):

@@ -38,7 +38,7 @@ from actors.scripted import SCRIPTED, ScriptedInitiator
 from actors.workers import Stored
 from configs.schema import EnvConfig, LearnerConfig, PitchConfig
 from learners.core import GamePolicy, Weights
-from learners.model import PolicySpec
+from learners.model import policy_spec
 from learners.ppo import TorchPolicy
 from learners.storage import TrajectoryBatch
 
@@ -139,11 +139,22 @@ class EpisodeStats:
     switches: int                          # aim revisions the shooter's body could still act on
     decisions: int
     sim_steps: int
-    responder_actions: tuple[int, ...]     # the keeper's decision at every step (0 defer, 1 + k cover k)
+    responder_actions: tuple[int, ...]     # the keeper's decision at every step (0 wait, 1 + k cover k)
     responder_acting: tuple[bool, ...]     # ... and whether it could act on the keeper's body
     keeper: str                            # body at contact: matched / other / ready (KEEPER_CLASSES) or ""
     t_contact: float = math.nan            # first foot–ball contact (s; NaN without)
     decision_hz: float = 10.0
+    wait_keeps: bool = False               # env.wait_action keep: action 0 leaves the command in force
+
+    def responder_in_force(self) -> tuple[int, ...]:
+        """The keeper's command in force after each decision, as an action index (0 ready, 1 + k cover k):
+        a decision its body could not act on changes nothing, nor does a keeping wait."""
+        out, cur = [], 0
+        for a, ok in zip(self.responder_actions, self.responder_acting, strict=True):
+            if ok and (a or not self.wait_keeps):
+                cur = a
+            out.append(cur)
+        return tuple(out)
 
     @property
     def saved(self) -> bool:
@@ -232,8 +243,8 @@ class RolloutWorker:
         self.cfg = env_cfg
         self.index = worker_index
         self.k = env_cfg.pitch.num_regions
-        self.specs = {role: PolicySpec.for_role(role, self.envs[0].observation_space(role).shape, self.k,
-                                                learner_cfg.hidden) for role in ROLES}
+        self.specs = {role: policy_spec(role, self.envs[0].observation_space(role).shape, env_cfg, learner_cfg)
+                      for role in ROLES}
         self._weights: dict[tuple, Weights] = {}
         self._policies: dict[tuple, TorchPolicy] = {}
         if pid_dir:
@@ -286,7 +297,7 @@ class RolloutWorker:
         return EpisodeStats(res.outcome, res.side, slot.policies["initiator"][0].member,
                             slot.policies["responder"][0].member, res.switches, res.decisions, res.sim_steps,
                             tuple(slot.resp_actions), tuple(slot.resp_acting), keeper_class(res, self.cfg.pitch),
-                            res.t_contact, self.cfg.timing.decision_hz)
+                            res.t_contact, self.cfg.timing.decision_hz, self.cfg.wait_action == "keep")
 
     # ------------------------------------------------------------------ training rollouts
     def collect(self, req: CollectRequest) -> tuple[CollectStats, TrajectoryBatch]:

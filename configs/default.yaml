@@ -1,6 +1,8 @@
 # The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores; measured ≈ 47 min, docs/RESULTS.md).
 # `make run` trains the frozen intent estimator into runs/estimator first if it is missing.
-# The responder starts neutral (a uniform first policy): no hand-set prior.
+# The responder starts neutral in continuous time: its hazard head (learners.model) commits at a rate of one
+# per episode time limit at initialisation, whatever the decision rate; action 0 waits (keeps the command in
+# force), so one cover decision is a commitment. No hand-set prior, no shaping.
 seed: 0
 env:
   launch:
@@ -10,7 +12,9 @@ env:
     max_episode_s: 6.0
     history_len: 8
   estimator: runs/estimator
+  wait_action: keep
 learner:
+  responder_head: hazard
   lr: 0.003
   lr_schedule: linear
   gae_lambda: 0.98          # terminal-only ±5 rewards: credit reaches back to the decisions before contact

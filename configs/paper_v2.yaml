@@ -9,7 +9,9 @@ env:
     max_episode_s: 6.0
     history_len: 8
   estimator: runs/estimator
+  wait_action: keep          # the responder's wait / commit head, as configs/default.yaml
 learner:
+  responder_head: hazard
   lr: 0.0003
   lr_schedule: linear
   entropy_coef: 0.01

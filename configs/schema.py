@@ -184,6 +184,10 @@ class EnvConfig:
     robots: RobotParams = _fl(RobotParams, "physical parameters θ")
     skills: SkillsConfig = _fl(SkillsConfig, "which S-WBC drives each robot")
     estimator: str = _f("", "path of a frozen intent-estimator directory; empty: no ŷ in the responder observation")
+    wait_action: Literal["defer", "keep"] = _f(
+        "defer", "what the responder's action 0 does: defer (return to the ready stance, so a dive still on the "
+        "ground is aborted unless its cover is repeated) or keep (leave the command in force: stay ready until "
+        "a cover, carry a started dive on; a cover of the other side still switches while on the ground)")
 
 
 # ----------------------------------------------------------------------------------------------- learning
@@ -230,6 +234,10 @@ class LearnerConfig:
                                        "action's logit of the learning policy, drawn once per training episode "
                                        "(so some episodes are patient, some eager) and stored with the batch; it "
                                        "decays linearly to 0 over the run (0: per-step sampling only)")
+    responder_head: Literal["categorical", "hazard"] = _f(
+        "categorical", "the responder's action head: categorical (one logit per action) or hazard (a commitment "
+        "rate per second and a side choice, neutral in continuous time: learners.model; needs "
+        "env.wait_action keep)")
     placement: Literal["driver", "actor"] = _f(
         "driver", "where the two PPO learners run: driver (in the league process) or actor (one Ray actor per "
         "role, fed trajectory chunks straight from the workers; with --local they stay in-process)")
@@ -417,6 +425,10 @@ class RunConfig:
     workers: WorkersConfig = _fl(WorkersConfig, "rollout workers")
     logging: LoggingConfig = _fl(LoggingConfig, "logging")
     dicmap: DicMapConfig = _fl(DicMapConfig, "DIC-Map analysis")
+
+    def __post_init__(self) -> None:
+        check(self.learner.responder_head == "categorical" or self.env.wait_action == "keep",
+              "learner.responder_head", "hazard needs env.wait_action: keep (a commitment must stay in force)")
 
 
 __all__ = [

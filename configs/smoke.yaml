@@ -4,7 +4,9 @@ env:
   timing:
     max_episode_s: 6.0
     history_len: 4
+  wait_action: keep          # as configs/default.yaml: the responder's wait / commit head
 learner:
+  responder_head: hazard
   hidden: [32, 32]
   epochs: 2
   minibatches: 2

@@ -89,11 +89,12 @@ def default_fields(role: str, frame_dim: int, num_regions: int) -> tuple[str, ..
     return tuple(f"frame_{i}" for i in range(frame_dim))
 
 
-def action_names(role: str, n_actions: int) -> tuple[str, ...]:
-    """``region_k`` for the initiator (K actions); ``defer`` then ``cover_k`` for the responder (K + 1)."""
+def action_names(role: str, n_actions: int, wait_action: str = "defer") -> tuple[str, ...]:
+    """``region_k`` for the initiator (K actions); ``defer`` (or ``wait`` under ``env.wait_action: keep``)
+    then ``cover_k`` for the responder (K + 1)."""
     if role == "initiator":
         return tuple(f"region_{k}" for k in range(n_actions))
-    return ("defer", *(f"cover_{k}" for k in range(n_actions - 1)))
+    return ("defer" if wait_action == "defer" else "wait", *(f"cover_{k}" for k in range(n_actions - 1)))
 
 
 # ------------------------------------------------------------------------------------------- pool members
@@ -233,9 +234,10 @@ def build_bundle_contents(member: PoolMember, *, env: EnvConfig, version: int, a
         obs=ObsLayout(history_len=history_len, frame_dim=frame_dim, fields=names,
                       low=tuple(r[0] for r in ranges), high=tuple(r[1] for r in ranges),
                       norm_eps=norm_eps, norm_clip=norm_clip),
-        actions=tuple(meta.get("action_names") or action_names(role, n_actions)),
+        actions=tuple(meta.get("action_names") or action_names(role, n_actions, env.wait_action)),
         network=Network(hidden=tuple(int(out[lay.weight].shape[0]) for lay in layers[:-1]), activation=act,
-                        layers=tuple(layers)),
+                        layers=tuple(layers), head=str(meta.get("head", "categorical")),
+                        hazard_step=float(meta.get("hazard_step", 0.0))),
         source=Source(member=member.key, member_id=member.member_id, content_hash=member.content_hash),
         weights_sha256="0" * 64, created_time=time.time() if created_time is None else created_time, env=env,
     )

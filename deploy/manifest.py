@@ -34,6 +34,7 @@ ROBOTS = ("g1", "go2")
 #: The robot each role plays in the paper: the G1 humanoid shoots, the Go2 quadruped keeps.
 ROLE_ROBOT = {"initiator": "g1", "responder": "go2"}
 ACTIVATIONS = ("identity", "tanh", "relu", "elu", "sigmoid")
+HEADS = ("categorical", "hazard")
 #: The one content-hash scheme of pool members (:func:`common.files.tensor_hash`).
 HASH_SCHEME = "tensor-hash-v1"
 NORM_MEAN = "obs_mean"
@@ -138,12 +139,16 @@ class Layer:
 
 @dataclass(frozen=True)
 class Network:
-    """An MLP actor with a Categorical head: ``layers`` in evaluation order, the last one giving logits."""
+    """An MLP actor with a Categorical head: ``layers`` in evaluation order, the last one giving the head's
+    inputs. ``head`` ``categorical``: those are the logits; ``hazard`` (a responder's wait / commit head,
+    :mod:`learners.model`): a commitment rate and side logits, turned into probabilities with ``hazard_step``
+    = Δt / T."""
 
     hidden: tuple[int, ...]
     activation: str
     layers: tuple[Layer, ...]
     head: str = "categorical"
+    hazard_step: float = 0.0
 
     def __post_init__(self) -> None:
         hidden = tuple(self.hidden) if isinstance(self.hidden, (list, tuple)) else None
@@ -152,8 +157,13 @@ class Network:
         object.__setattr__(self, "hidden", hidden)
         if self.activation not in ACTIVATIONS:
             raise BundleError(f"manifest network.activation must be one of {ACTIVATIONS}, got {self.activation!r}")
-        if self.head != "categorical":
-            raise BundleError(f"manifest network.head must be 'categorical', got {self.head!r}")
+        if self.head not in HEADS:
+            raise BundleError(f"manifest network.head must be one of {HEADS}, got {self.head!r}")
+        if self.head == "hazard" and not (_finite(self.hazard_step) and 0 < self.hazard_step <= 1):
+            raise BundleError(f"manifest network.hazard_step must be in (0, 1] for a hazard head, "
+                              f"got {self.hazard_step!r}")
+        if self.head == "categorical" and self.hazard_step != 0:
+            raise BundleError(f"manifest network.hazard_step is only for a hazard head, got {self.hazard_step!r}")
         if not isinstance(self.layers, (list, tuple)) or not self.layers \
                 or not all(isinstance(layer, Layer) for layer in self.layers):
             raise BundleError("manifest network.layers must be a non-empty list of layers")
@@ -223,7 +233,8 @@ class Manifest:
 
     @property
     def safe_action(self) -> int | None:
-        """Index of ``defer`` (the responder's safe choice), or None (the shooter's safe act is to stand)."""
+        """Index of ``defer`` (the responder's safe choice), or None (stand: the shooter's safe act, and the
+        keeper's when its action 0 is ``wait``, which keeps whatever is in force)."""
         return self.actions.index("defer") if "defer" in self.actions else None
 
     def to_dict(self) -> dict[str, Any]:
@@ -235,7 +246,9 @@ class Manifest:
                     "fields": list(self.obs.fields), "low": list(self.obs.low), "high": list(self.obs.high),
                     "norm_eps": self.obs.norm_eps, "norm_clip": self.obs.norm_clip},
             "actions": list(self.actions),
-            "network": {"head": self.network.head, "hidden": list(self.network.hidden),
+            "network": {"head": self.network.head, **({"hazard_step": self.network.hazard_step}
+                                                      if self.network.head == "hazard" else {}),
+                        "hidden": list(self.network.hidden),
                         "activation": self.network.activation,
                         "layers": [[lay.weight, lay.bias, lay.activation] for lay in self.network.layers]},
             "source": {"member": self.source.member, "member_id": self.source.member_id,
@@ -254,7 +267,7 @@ class Manifest:
         obs = json_object(top["obs"], "manifest obs", required=("history_len", "frame_dim", "fields", "low", "high"),
                           optional=("norm_eps", "norm_clip"))
         net = json_object(top["network"], "manifest network", required=("hidden", "activation", "layers"),
-                          optional=("head",))
+                          optional=("head", "hazard_step"))
         src = json_object(top["source"], "manifest source", required=("member", "member_id", "content_hash"))
         if not isinstance(net["layers"], list):
             raise BundleError("manifest network.layers must be a list of [weight, bias, activation]")
@@ -277,7 +290,7 @@ class Manifest:
                           norm_clip=obs.get("norm_clip", 10.0)),
             actions=top["actions"],
             network=Network(hidden=net["hidden"], activation=net["activation"], layers=tuple(layers),
-                            head=net.get("head", "categorical")),
+                            head=net.get("head", "categorical"), hazard_step=net.get("hazard_step", 0.0)),
             source=Source(member=src["member"], member_id=src["member_id"], content_hash=src["content_hash"]),
             weights_sha256=top["weights_sha256"], created_time=top["created_time"], env=env,
         )

@@ -2,7 +2,9 @@
 
 The network is read from the manifest's explicit layer list ``[[weight, bias, activation], ...]``, so the
 runtime does not depend on how the learner names its tensors: ``x ← act(x @ W.T + b)`` for each layer in
-order, the last layer's output being the logits of a Categorical over ``manifest.actions``. When the bundle
+order, the last layer's output going through the manifest's head (``categorical``: the logits; ``hazard``: a
+commitment rate and side logits, as in :func:`learners.model.head_logits`) to the logits of a Categorical over
+``manifest.actions``. When the bundle
 carries ``obs_mean`` / ``obs_var`` the history is first normalised as in training:
 ``clip((h − mean) / sqrt(var + eps), −clip, clip)``, with per-frame statistics broadcast over the history.
 
@@ -47,6 +49,16 @@ ACTIVATION_FNS: dict[str, Activation] = {
 }
 
 
+def hazard_logits(u: np.ndarray, hazard_step: float) -> np.ndarray:
+    """Logits of a hazard head from its inputs ``u`` [B, A]: ``log π(wait) = -λΔt`` with ``λΔt = exp(u_0) ·
+    hazard_step``, ``log π(1 + k) = log(1 - exp(-λΔt)) + log softmax(u_1:)_k``."""
+    u = u.astype(np.float64)
+    rate = np.exp(np.clip(u[:, :1], -30.0, 30.0)) * hazard_step
+    side = u[:, 1:] - u[:, 1:].max(axis=1, keepdims=True)
+    side = side - np.log(np.exp(side).sum(axis=1, keepdims=True))
+    return np.concatenate([-rate, np.log(-np.expm1(-np.maximum(rate, 1e-12))) + side], axis=1).astype(np.float32)
+
+
 @dataclass(frozen=True)
 class Decision:
     """One policy decision: the chosen action index and name, and π(· | h)."""
@@ -80,6 +92,7 @@ class MlpPolicy:
             self._mean = np.broadcast_to(mean.reshape(-1, self.frame_dim), shape).copy()
             self._scale = np.broadcast_to(np.sqrt(var.reshape(-1, self.frame_dim) + obs.norm_eps), shape).copy()
         self._clip = obs.norm_clip
+        self._head, self._hazard_step = self.manifest.network.head, self.manifest.network.hazard_step
 
     @property
     def n_actions(self) -> int:
@@ -115,6 +128,8 @@ class MlpPolicy:
             if b is not None:
                 x = x + b
             x = act(x)
+        if self._head == "hazard":
+            x = hazard_logits(x, self._hazard_step)
         return x[0] if single else x
 
     def probs(self, history: np.ndarray) -> np.ndarray:
@@ -148,4 +163,4 @@ def policy_from_bundle(bundle: Bundle) -> MlpPolicy:
         raise BundleError(f"{bundle.source}: policy cannot be built ({exc})") from None
 
 
-__all__ = ["ACTIVATION_FNS", "Decision", "MlpPolicy", "policy_from_bundle"]
+__all__ = ["ACTIVATION_FNS", "Decision", "MlpPolicy", "hazard_logits", "policy_from_bundle"]

@@ -38,14 +38,18 @@ SkillCommand = ShooterCommand | KeeperCommand
 
 
 def skill_command(robot: str, action: int, env: EnvConfig) -> SkillCommand | None:
-    """The skill command of a strategic action: the shooter aims at region ``action``; the keeper defers
-    (0) or covers region ``action - 1``. ``STAND`` gives None (the host holds the body still)."""
+    """The skill command of a strategic action: the shooter aims at region ``action``; the keeper waits (0)
+    or covers region ``action - 1``. Waiting is ``defer``, or under ``env.wait_action: keep`` no new command
+    (None: the command in force goes on, as in :meth:`actors.env.PenaltyEnv.step`). ``STAND`` gives None too
+    (:meth:`SkillHost.decide` tells the two apart: STAND holds the body still)."""
     centers = env.pitch.region_centers
     if action == STAND:
         return None
     if robot == "g1":
         return ShooterCommand(float(centers[action]))
-    return KeeperCommand("defer") if action == 0 else KeeperCommand("cover", float(centers[action - 1]))
+    if action == 0:
+        return KeeperCommand("defer") if env.wait_action == "defer" else None
+    return KeeperCommand("cover", float(centers[action - 1]))
 
 
 def initial_command(robot: str) -> SkillCommand:
@@ -87,7 +91,7 @@ class SkillHost:
     def decide(self, action: int) -> None:
         """The strategic decision for the next tick (applied once, before the skill acts)."""
         command = skill_command(self.robot, action, self.env)
-        self.pending, self.stand_requested = command, command is None
+        self.pending, self.stand_requested = command, action == STAND
 
     def tick(self, state: RobotState) -> tuple[JointCommand, int]:
         """The clamped joint command answering ``state``."""

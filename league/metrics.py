@@ -11,9 +11,12 @@ Pure functions of :class:`actors.rollout.EpisodeStats` (the league run, ``league
 - ``coverage_cells``: the observational p̃1, p̃2, p̃C — save counts of the episodes whose keeper was, at the
   first foot–ball contact, committed to the ball's side (``p1``), to the other side (``p2``) or still in its
   ready stance (``pC``), classified from the Go2 base's realized motion (:func:`actors.rollout.keeper_class`);
-- ``responder_wait``: the share of the keeper's acting decisions before contact that deferred, and
-  ``responder_read``: the share of its acting decisions in the first ``READ_WINDOW_S`` after contact that
-  covered the ball's realized side (a keeper that learned to wait and read has both near 1).
+- ``responder_wait``: the share of the keeper's acting decisions before contact after which its command in
+  force was still the ready stance, and ``responder_read``: the share of its acting decisions in the first
+  ``READ_WINDOW_S`` after contact after which the command in force covered the ball's realized side (a keeper
+  that learned to wait and read has both near 1). The command in force is
+  :meth:`actors.rollout.EpisodeStats.responder_in_force`: under ``env.wait_action: keep`` a wait after a
+  cover keeps the cover.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ def _phase_shares(episodes: Sequence[EpisodeStats], num_regions: int) -> tuple[f
     for e in episodes:
         if not np.isfinite(e.t_contact):
             continue
-        for d, (a, ok) in enumerate(zip(e.responder_actions, e.responder_acting, strict=True)):
+        for d, (a, ok) in enumerate(zip(e.responder_in_force(), e.responder_acting, strict=True)):
             t = d / e.decision_hz
             if not ok:
                 continue

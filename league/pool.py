@@ -80,9 +80,15 @@ class MemberInfo:
     """Unix time the member was added."""
     obs_shape: tuple[int, ...]
     action_shape: tuple[int, ...]
+    head: str = "categorical"
+    """The policy's action head (:class:`learners.model.PolicySpec`: categorical or hazard)."""
+    hazard_step: float = 0.0
+    """Δt / T of a hazard head (0 under categorical)."""
 
     def __post_init__(self) -> None:
         check_role(self.role)
+        if self.head not in ("categorical", "hazard"):
+            raise ValueError(f"MemberInfo.head must be 'categorical' or 'hazard', got {self.head!r}")
         for name in ("member_id", "learner_iteration", "weights_version"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
@@ -110,7 +116,8 @@ class MemberInfo:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> MemberInfo:
         """Inverse of :meth:`to_dict`."""
-        return cls(**{k: data[k] for k in cls.__dataclass_fields__})
+        optional = {"head", "hazard_step"}         # pools written before action heads were recorded
+        return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data or k not in optional})
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,7 +173,8 @@ class PolicyPool(ABC):
 
     @abstractmethod
     def add(self, role: Role, weights: Mapping[str, Any], *, parent_id: int | None, learner_iteration: int,
-            weights_version: int, obs_shape: Sequence[int], action_shape: Sequence[int]) -> MemberInfo:
+            weights_version: int, obs_shape: Sequence[int], action_shape: Sequence[int],
+            head: str = "categorical", hazard_step: float = 0.0) -> MemberInfo:
         """Snapshot (copy) ``weights`` as the next member of ``role``; grow the payoff table; return its info."""
 
     @abstractmethod
@@ -321,14 +329,15 @@ class LocalPolicyPool(PolicyPool):
 
     # ------------------------------------------------------------------ PolicyPool
     def add(self, role: Role, weights: Mapping[str, Any], *, parent_id: int | None, learner_iteration: int,
-            weights_version: int, obs_shape: Sequence[int], action_shape: Sequence[int]) -> MemberInfo:
+            weights_version: int, obs_shape: Sequence[int], action_shape: Sequence[int],
+            head: str = "categorical", hazard_step: float = 0.0) -> MemberInfo:
         role = check_role(role)
         snapshot = copy_weights(weights)
         info = MemberInfo(
             member_id=len(self._members[role]), role=role, parent_id=parent_id,
             learner_iteration=learner_iteration, weights_version=weights_version,
             content_hash=weights_hash(snapshot), created_time=time.time(),
-            obs_shape=tuple(obs_shape), action_shape=tuple(action_shape),
+            obs_shape=tuple(obs_shape), action_shape=tuple(action_shape), head=head, hazard_step=float(hazard_step),
         )
         data = safetensors.numpy.save(snapshot, metadata={"content_hash": info.content_hash})
         atomic_write_bytes(self.weights_path(role, info.member_id), data)

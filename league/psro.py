@@ -51,6 +51,8 @@ class OracleSnapshot:
     weights_version: int
     obs_shape: tuple[int, ...]
     action_shape: tuple[int, ...]
+    head: str = "categorical"          # the policy's action head (learners.model.PolicySpec.head)
+    hazard_step: float = 0.0
 
 
 @runtime_checkable
@@ -313,6 +315,7 @@ class PSROLoop:
             added.append(self.pool.add(
                 role, snap.weights, parent_id=parent, learner_iteration=iteration,
                 weights_version=snap.weights_version, obs_shape=snap.obs_shape, action_shape=snap.action_shape,
+                head=snap.head, hazard_step=snap.hazard_step,
             ))
         return tuple(added)
 

@@ -58,7 +58,7 @@ from league.psro import IterationStats, PSROLoop
 from league.trainer import Counters, LeagueEvaluator, LeagueTrainer, derive_seed
 from league.workers import Progress, connect_ray, make_rollout_group
 from learners.io import WeightsFileError
-from learners.model import PolicySpec
+from learners.model import PolicySpec, policy_spec
 
 
 class RunError(RuntimeError):
@@ -71,7 +71,7 @@ def policy_specs(cfg: RunConfig) -> dict[str, PolicySpec]:
     h, k = cfg.env.timing.history_len, cfg.env.pitch.num_regions
     resp_dim = RESP_FRAME_BASE_DIM + (k if cfg.env.estimator else 0)
     shapes = {"initiator": (h, INIT_FRAME_DIM), "responder": (h, resp_dim)}
-    return {role: PolicySpec.for_role(role, shapes[role], k, cfg.learner.hidden) for role in ROLES}
+    return {role: policy_spec(role, shapes[role], cfg.env, cfg.learner) for role in ROLES}
 
 
 def new_run_dir(path: str | None) -> Path:

@@ -226,7 +226,8 @@ class LeagueTrainer:
             w = self.learners[role].call("tensors")
             out[role] = OracleSnapshot(weights=dict(w.tensors), weights_version=w.version,
                                        obs_shape=self.specs[role].obs_shape,
-                                       action_shape=(self.specs[role].n_actions,))
+                                       action_shape=(self.specs[role].n_actions,),
+                                       head=self.specs[role].head, hazard_step=self.specs[role].hazard_step)
         return out
 
 

@@ -11,6 +11,18 @@ Input: a (normalised) observation history ``obs`` [B, H, D] (H = ``timing.histor
 
 - **Critic head**: a scalar state value [B].
 
+Two action heads turn the actor MLP's outputs ``u`` into the Categorical's logits (``PolicySpec.head``):
+
+- ``categorical``: the logits are ``u`` (every action equally likely at initialisation).
+- ``hazard`` (responder only): action 0 is *wait* and actions ``1 + k`` commit to side ``k``. ``u[0]`` sets a
+  commitment hazard rate ``λ = exp(u[0]) / T`` per second (``T`` the episode time limit), ``u[1:]`` the side
+  logits: ``π(wait) = exp(-λ Δt)`` and ``π(1 + k) = (1 - exp(-λ Δt)) · softmax(u[1:])_k`` for a decision
+  period ``Δt``. ``PolicySpec.hazard_step`` = ``Δt / T``. At initialisation (``u ≈ 0``) the time of the first
+  commitment is exponential with mean ``T`` whatever the decision rate, instead of geometric with mean
+  1.5 decisions as under ``categorical`` with K = 2: neutral in continuous time, not in decision count.
+  The entropy that :meth:`ActorCritic.evaluate` reports for the PPO bonus is the side choice's: the bonus
+  keeps the choice of side open without pulling the per-decision commitment toward one half.
+
 The paper's optional fine-offset Gaussian head (a continuous lateral offset inside the aimed region) is not
 built: the strategic action is the region index, and the game layer maps it to the region centre.
 
@@ -51,6 +63,8 @@ class PolicySpec:
     obs_shape: tuple[int, int]
     n_actions: int
     hidden: tuple[int, ...] = (64, 64)
+    head: Literal["categorical", "hazard"] = "categorical"
+    hazard_step: float = 0.0       # Δt / T of the hazard head (0 under categorical)
 
     def __post_init__(self) -> None:
         obs_shape = tuple(int(s) for s in self.obs_shape)
@@ -61,28 +75,64 @@ class PolicySpec:
             raise ValueError(f"PolicySpec.n_actions must be >= 2, got {self.n_actions}")
         if not hidden or min(hidden) < 1:
             raise ValueError(f"PolicySpec.hidden needs positive sizes, got {self.hidden}")
+        if self.head not in ("categorical", "hazard"):
+            raise ValueError(f"PolicySpec.head must be 'categorical' or 'hazard', got {self.head!r}")
+        step = float(self.hazard_step)
+        if self.head == "hazard" and not (0.0 < step <= 1.0 and int(self.n_actions) >= 3):
+            raise ValueError(f"PolicySpec: a hazard head needs hazard_step in (0, 1] and >= 3 actions "
+                             f"(wait + 2 sides), got {self.hazard_step} and {self.n_actions}")
+        if self.head == "categorical" and step != 0.0:
+            raise ValueError(f"PolicySpec.hazard_step is only for the hazard head, got {self.hazard_step}")
         object.__setattr__(self, "obs_shape", obs_shape)
         object.__setattr__(self, "n_actions", int(self.n_actions))
         object.__setattr__(self, "hidden", hidden)
+        object.__setattr__(self, "hazard_step", step)
 
     @classmethod
     def for_role(cls, role: Role, obs_shape: tuple[int, int], num_regions: int,
-                 hidden: tuple[int, ...] = (64, 64)) -> PolicySpec:
-        """The spec of ``role``'s policy for K = ``num_regions`` (action count from :func:`num_actions`)."""
-        return cls(obs_shape=obs_shape, n_actions=num_actions(role, num_regions), hidden=hidden)
+                 hidden: tuple[int, ...] = (64, 64), hazard_step: float = 0.0) -> PolicySpec:
+        """The spec of ``role``'s policy for K = ``num_regions`` (action count from :func:`num_actions`); a
+        responder with ``hazard_step`` > 0 gets the hazard head."""
+        if hazard_step and role != "responder":
+            raise ValueError(f"only the responder has a hazard head, not the {role}")
+        head = "hazard" if hazard_step else "categorical"
+        return cls(obs_shape=obs_shape, n_actions=num_actions(role, num_regions), hidden=hidden, head=head,
+                   hazard_step=hazard_step)
 
     @property
     def flat_obs_dim(self) -> int:
         return self.obs_shape[0] * self.obs_shape[1]
 
     def to_json(self) -> str:
-        return json.dumps({"obs_shape": list(self.obs_shape), "n_actions": self.n_actions,
-                           "hidden": list(self.hidden)}, sort_keys=True)
+        data = {"obs_shape": list(self.obs_shape), "n_actions": self.n_actions, "hidden": list(self.hidden)}
+        if self.head != "categorical":
+            data.update(head=self.head, hazard_step=self.hazard_step)
+        return json.dumps(data, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> PolicySpec:
         data = json.loads(text)
-        return cls(obs_shape=tuple(data["obs_shape"]), n_actions=data["n_actions"], hidden=tuple(data["hidden"]))
+        return cls(obs_shape=tuple(data["obs_shape"]), n_actions=data["n_actions"], hidden=tuple(data["hidden"]),
+                   head=data.get("head", "categorical"), hazard_step=data.get("hazard_step", 0.0))
+
+
+def policy_spec(role: Role, obs_shape: tuple[int, int], env_cfg, learner_cfg) -> PolicySpec:
+    """``role``'s spec under an :class:`~configs.schema.EnvConfig` and a :class:`~configs.schema.LearnerConfig`
+    (the hazard head's ``Δt / T`` from the env's decision rate and time limit)."""
+    step = 0.0
+    if role == "responder" and learner_cfg.responder_head == "hazard":
+        step = min(1.0, 1.0 / (env_cfg.timing.decision_hz * env_cfg.timing.max_episode_s))
+    return PolicySpec.for_role(role, obs_shape, env_cfg.pitch.num_regions, learner_cfg.hidden, step)
+
+
+def head_logits(u: torch.Tensor, head: str, hazard_step: float) -> torch.Tensor:
+    """The Categorical's logits from the actor's outputs ``u`` [B, A] (module docstring: the two heads)."""
+    if head == "categorical":
+        return u
+    rate = torch.exp(u[:, :1].clamp(-30.0, 30.0)) * hazard_step          # λ Δt
+    log_wait = -rate
+    log_commit = torch.log(-torch.expm1(-rate.clamp_min(1e-12)))
+    return torch.cat([log_wait, log_commit + torch.log_softmax(u[:, 1:], dim=-1)], dim=-1)
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, out_gain: float, generator: torch.Generator) -> nn.Sequential:
@@ -107,16 +157,18 @@ class ActorCritic(nn.Module):
     """Separate actor and critic MLPs over the flattened history. See the module docstring for the heads."""
 
     def __init__(self, obs_shape: tuple[int, int], n_actions: int, hidden: tuple[int, ...] = (64, 64),
-                 seed: int = 0) -> None:
+                 seed: int = 0, head: str = "categorical", hazard_step: float = 0.0) -> None:
         super().__init__()
-        self.spec = PolicySpec(obs_shape=obs_shape, n_actions=n_actions, hidden=hidden)
+        self.spec = PolicySpec(obs_shape=obs_shape, n_actions=n_actions, hidden=hidden, head=head,
+                               hazard_step=hazard_step)
         gen = torch.Generator().manual_seed(int(seed))
         self.actor = mlp(self.spec.flat_obs_dim, self.spec.hidden, self.spec.n_actions, 0.01, gen)
         self.critic = mlp(self.spec.flat_obs_dim, self.spec.hidden, 1, 1.0, gen)
 
     @classmethod
     def from_spec(cls, spec: PolicySpec, seed: int = 0) -> ActorCritic:
-        return cls(spec.obs_shape, spec.n_actions, spec.hidden, seed=seed)
+        return cls(spec.obs_shape, spec.n_actions, spec.hidden, seed=seed, head=spec.head,
+                   hazard_step=spec.hazard_step)
 
     def _flat(self, obs: torch.Tensor) -> torch.Tensor:
         if obs.dim() != 3 or tuple(obs.shape[1:]) != self.spec.obs_shape:
@@ -124,26 +176,36 @@ class ActorCritic(nn.Module):
                              f"got {tuple(obs.shape)}")
         return obs.reshape(obs.shape[0], -1)
 
+    def logits(self, obs: torch.Tensor) -> torch.Tensor:
+        """Logits [B, n_actions] of π(· | h) for normalised histories [B, H, D] (through the spec's head)."""
+        return head_logits(self.actor(self._flat(obs)), self.spec.head, self.spec.hazard_step)
+
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(logits [B, n_actions], value [B]) for normalised histories [B, H, D]."""
         flat = self._flat(obs)
-        return self.actor(flat), self.critic(flat).squeeze(-1)
+        logits = head_logits(self.actor(flat), self.spec.head, self.spec.hazard_step)
+        return logits, self.critic(flat).squeeze(-1)
 
     def distribution(self, obs: torch.Tensor) -> Categorical:
-        return Categorical(logits=self.actor(self._flat(obs)))
+        return Categorical(logits=self.logits(obs))
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         return self.critic(self._flat(obs)).squeeze(-1)
 
     def evaluate(self, obs: torch.Tensor, actions: torch.Tensor, logit_offsets: torch.Tensor | None = None
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(log π(actions | obs), entropy, value), each [B] — what the PPO loss needs. ``logit_offsets``
+        """(log π(actions | obs), entropy (module docstring), value), each [B] — what the PPO loss needs. ``logit_offsets``
         [B, n_actions] are added to the logits first (the behaviour policy's exploration offsets)."""
-        logits, value = self.forward(obs)
+        flat = self._flat(obs)
+        u, value = self.actor(flat), self.critic(flat).squeeze(-1)
+        logits = head_logits(u, self.spec.head, self.spec.hazard_step)
         if logit_offsets is not None and logit_offsets.shape[-1]:
             logits = logits + logit_offsets
         dist = Categorical(logits=logits)
-        return dist.log_prob(actions), dist.entropy(), value
+        # the bonus keeps the *choice* open: under the hazard head that is the side, not the wait/commit coin,
+        # whose per-decision entropy peaks at committing half the time (the eager start the head avoids)
+        entropy = dist.entropy() if self.spec.head == "categorical" else Categorical(logits=u[:, 1:]).entropy()
+        return dist.log_prob(actions), entropy, value
 
 
-__all__ = ["ActorCritic", "PolicySpec", "Role", "mlp", "num_actions"]
+__all__ = ["ActorCritic", "PolicySpec", "Role", "head_logits", "mlp", "num_actions", "policy_spec"]

@@ -317,7 +317,7 @@ class TorchPolicy(GamePolicy):
     def log_probs(self, obs_history: np.ndarray) -> np.ndarray:
         """log π(· | h) as float32 [B, n_actions]."""
         with torch.inference_mode():
-            logits = self.model.actor(self._prepare(obs_history).flatten(1))
+            logits = self.model.logits(self._prepare(obs_history))
             return torch.log_softmax(logits, dim=-1).numpy()
 
     def probs(self, obs_history: np.ndarray) -> np.ndarray:

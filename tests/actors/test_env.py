@@ -265,3 +265,36 @@ def test_shooter_cannot_act_after_contact(hold_cfg):
     assert not infos["initiator"]["can_act"]
     assert obs["initiator"][-1, INIT_CAN_ACT] == 0.0           # (delayed by ℓ = one decision)
     assert env.state.log[-1].shooter_target == hold_cfg.pitch.region_centers[1]
+
+
+def test_keeping_wait_leaves_a_cover_in_force(hold_cfg):
+    """Under ``env.wait_action: keep`` action 0 issues no command (the cover goes on); under ``defer`` it
+    sends the keeper back to its ready stance."""
+    import dataclasses
+
+    for wait, mode in (("keep", "cover"), ("defer", "defer")):
+        env = PenaltyEnv(dataclasses.replace(hold_cfg, wait_action=wait))
+        env.reset(seed=0)
+        env.step({"initiator": 0, "responder": 2})
+        env.step({"initiator": 0, "responder": 0})
+        assert env.state.keeper_cmd.mode == mode, wait
+        assert env.state.log[-1].keeper_mode == mode
+
+
+def test_one_late_cover_saves_when_kept_and_not_when_deferred():
+    """Physics, reference skills: one cover decision 0.13 s after contact, waits after it. Kept, the dive runs
+    on and saves; under ``defer`` the next decision calls it off before take-off and the ball goes in."""
+    cfg = load(RunConfig, overrides=["env.estimator="]).env
+    import dataclasses
+
+    out = {}
+    for wait in ("keep", "defer"):
+        env = PenaltyEnv(dataclasses.replace(cfg, wait_action=wait))
+        env.reset(seed=0)
+        t, done = 0, False
+        while not done:
+            _, _, term, trunc, _ = env.step({"initiator": 1, "responder": 2 if t == 46 else 0})
+            done, t = term["responder"] or trunc["responder"], t + 1
+        out[wait] = (env.state.outcome, env.state.t_contact)
+    assert 4.4 < out["keep"][1] < 4.6, out          # the cover came 0.0–0.2 s after contact
+    assert out == {"keep": ("save", out["keep"][1]), "defer": ("goal", out["keep"][1])}

@@ -60,3 +60,9 @@ def test_cli_exits_2_with_one_line(tmp_path):
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "env.launch.beta" in lines[0] and str(p) in lines[0]
     assert proc.stdout == ""
+
+
+def test_hazard_head_needs_a_keeping_wait():
+    with pytest.raises(ConfigError, match="learner.responder_head.*wait_action: keep"):
+        load(RunConfig, overrides=["learner.responder_head=hazard"])
+    assert load(RunConfig, overrides=["learner.responder_head=hazard", "env.wait_action=keep"]).env.wait_action == "keep"

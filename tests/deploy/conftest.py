@@ -41,12 +41,12 @@ def actor_critic_tensors(n_actions: int, hidden: tuple[int, ...] = (16, 12), see
 
 
 def write_member(pool: Path, role: str, tensors: dict[str, np.ndarray], obs_shape: tuple[int, int] = (HISTORY, FRAME),
-                 ) -> Path:
+                 head: str = "categorical", hazard_step: float = 0.0) -> Path:
     """Add a member through :class:`league.pool.LocalPolicyPool` itself (the real file format and hash)."""
     from league.pool import LocalPolicyPool
 
     info = LocalPolicyPool(pool).add(role, tensors, parent_id=None, learner_iteration=1, weights_version=1,
-                                     obs_shape=obs_shape, action_shape=())
+                                     obs_shape=obs_shape, action_shape=(), head=head, hazard_step=hazard_step)
     return pool / info.key
 
 

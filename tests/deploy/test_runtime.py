@@ -15,10 +15,12 @@ from deploy.policy_runtime import MlpPolicy
 from deploy.verify import load_bundle
 
 
-def _export(tmp_path, keys, tools, tensors, role="responder", **options) -> MlpPolicy:
-    stem = tools.write(tmp_path / "pool", role, tensors)
+def _export(tmp_path, keys, tools, tensors, role="responder", env=None, head="categorical", hazard_step=0.0,
+            **options) -> MlpPolicy:
+    stem = tools.write(tmp_path / "pool", role, tensors, head=head, hazard_step=hazard_step)
     out = tmp_path / "bundle.tar"
-    export_bundle(read_pool_member(stem), load_private_key(keys.private), out, env=tools.env(), version=1, **options)
+    export_bundle(read_pool_member(stem), load_private_key(keys.private), out, env=env or tools.env(), version=1,
+                  **options)
     return MlpPolicy(load_bundle(out, load_public_key(keys.public)))
 
 
@@ -117,3 +119,33 @@ def test_runtime_does_not_import_torch(tmp_path, make_bundle, keys):
     proc = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[2],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_hazard_head_bundle_gives_wait_then_side_probabilities(tmp_path, keys, tools):
+    """A responder member with the wait / commit head (league runs with ``env.wait_action: keep``): the bundle
+    names action 0 ``wait``, has no defer to fall back on (the guard stands) and gives π(wait) = exp(-e^u0·Δt/T),
+    π(cover k) = (1 - π(wait))·softmax(u_1:)_k from a plain numpy forward pass."""
+    import dataclasses
+
+    tensors = tools.tensors(3, hidden=(9,), norm=False)
+    env = dataclasses.replace(tools.env(), wait_action="keep")
+    policy = _export(tmp_path, keys, tools, tensors, env=env, head="hazard", hazard_step=0.02)
+    assert policy.actions == ("wait", "cover_0", "cover_1") and policy.manifest.safe_action is None
+    assert policy.manifest.network.head == "hazard" and policy.manifest.network.hazard_step == 0.02
+    hist = np.random.default_rng(2).normal(0, 1, (16, tools.HISTORY, tools.FRAME))
+    x = np.tanh(hist.reshape(16, -1) @ tensors["model.actor.0.weight"].T + tensors["model.actor.0.bias"])
+    u = x @ tensors["model.actor.2.weight"].T + tensors["model.actor.2.bias"]
+    wait = np.exp(-np.exp(u[:, 0]) * 0.02)
+    side = np.exp(u[:, 1:]) / np.exp(u[:, 1:]).sum(1, keepdims=True)
+    ref = np.concatenate([wait[:, None], (1 - wait)[:, None] * side], axis=1)
+    np.testing.assert_allclose(policy.probs(hist), ref, rtol=1e-4, atol=1e-6)
+
+
+def test_manifest_refuses_a_hazard_head_without_its_step(tmp_path, keys, tools):
+    from deploy.manifest import BundleError, Network
+
+    layers = _export(tmp_path, keys, tools, tools.tensors(3)).manifest.network.layers
+    with pytest.raises(BundleError, match="hazard_step must be in"):
+        Network(hidden=(16, 12), activation="tanh", layers=layers, head="hazard")
+    with pytest.raises(BundleError, match="head must be one of"):
+        Network(hidden=(16, 12), activation="tanh", layers=layers, head="gaussian")

@@ -104,3 +104,20 @@ def test_skill_on_its_mirror_gives_the_same_commands_as_in_process(robot):
             break
     assert spy.tick >= 50
     assert spy.max_diff == 0.0
+
+
+def test_a_keeping_wait_sends_no_command_and_does_not_stand():
+    """Under ``env.wait_action: keep`` the keeper's action 0 leaves the command in force on the robot too (no
+    new command, no stand); under ``defer`` it is a defer command. STAND still holds the body."""
+    import dataclasses
+
+    from deploy.safety import STAND
+
+    keep = dataclasses.replace(EnvConfig(estimator=""), wait_action="keep")
+    assert skill_command("go2", 0, keep) is None
+    assert skill_command("go2", 0, EnvConfig(estimator="")) == KeeperCommand("defer")
+    host = SkillHost("go2", keep)
+    host.decide(0)
+    assert host.pending is None and not host.stand_requested
+    host.decide(STAND)
+    assert host.stand_requested

@@ -47,6 +47,23 @@ def test_wait_and_read_shares():
     assert episode_metrics([], 2)["save_rate"]["value"] is None
 
 
+def test_keeping_waits_count_by_the_command_in_force():
+    """Under ``env.wait_action: keep`` a wait after a cover keeps the cover: one read at contact followed by
+    waits covers the ball's side through the window, and waits after an early cover are not waiting."""
+    import dataclasses
+
+    late = dataclasses.replace(_ep("save", 1, "ready", actions=[0] * 10 + [2, 0, 0, 0], t_contact=1.0),
+                               wait_keeps=True)
+    early = dataclasses.replace(_ep("goal", 0, "other", actions=[0] * 5 + [2] + [0] * 8, t_contact=1.0),
+                                wait_keeps=True)
+    assert late.responder_in_force() == (0,) * 10 + (2, 2, 2, 2)
+    m = episode_metrics([late, early], 2)
+    assert m["responder_wait"] == pytest.approx(15 / 20)
+    assert m["responder_read"] == pytest.approx(3 / 6)       # the early dive covered side 1, the ball went to 0
+    deferred = dataclasses.replace(late, wait_keeps=False)    # the same actions under defer: back to ready
+    assert episode_metrics([deferred], 2)["responder_read"] == pytest.approx(1 / 3)
+
+
 def _result(y: float, vy: float, side: int) -> EpisodeResult:
     # Every field not named here gets a neutral value of its type, so new result fields need no edit here.
     given = dict(seed=0, beta=0.8, outcome="goal", side=side, crossing_y=0.0, crossing_z=0.1, ball_speed=8.0,

@@ -181,3 +181,16 @@ def test_member_info_round_trip_and_validation() -> None:
     with pytest.raises(ValueError):
         MemberInfo(member_id=0, role="responder", parent_id=0, learner_iteration=0, weights_version=0,
                    content_hash="a" * 64, created_time=0.0, obs_shape=(), action_shape=())
+
+
+def test_members_record_their_action_head_and_old_pools_still_load(tmp_path: Path) -> None:
+    pool = LocalPolicyPool(tmp_path / "pool")
+    info = pool.add("responder", _weights(), parent_id=None, learner_iteration=1, weights_version=1,
+                    obs_shape=(8, 12), action_shape=(3,), head="hazard", hazard_step=0.02)
+    meta = json.loads((tmp_path / "pool" / "responder-0000.json").read_text())
+    assert (meta["head"], meta["hazard_step"]) == ("hazard", 0.02)
+    assert LocalPolicyPool(tmp_path / "pool").members("responder") == (info,)
+    old = {k: v for k, v in meta.items() if k not in ("head", "hazard_step")}     # written before heads
+    assert MemberInfo.from_dict(old).head == "categorical"
+    with pytest.raises(ValueError, match="head"):
+        MemberInfo.from_dict({**meta, "head": "gaussian"})
