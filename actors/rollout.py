@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from actors.env import DecisionRecord, EpisodeResult, PenaltyEnv
-from actors.scripted import SCRIPTED, ScriptedInitiator
+from actors.scripted import INITIATORS, ReactiveInitiator, ScriptedInitiator
 from actors.workers import Stored
 from configs.schema import EnvConfig, LearnerConfig, PitchConfig
 from learners.core import GamePolicy, Weights
@@ -76,8 +76,8 @@ class PolicyRef:
         if self.role not in ROLES:
             raise ValueError(f"PolicyRef.role must be one of {ROLES}, got {self.role!r}")
         if self.scripted:
-            if self.scripted not in SCRIPTED or self.role != "initiator":
-                raise ValueError(f"scripted policies are initiators {list(SCRIPTED)}, got {self.role} "
+            if self.scripted not in INITIATORS or self.role != "initiator":
+                raise ValueError(f"scripted policies are initiators {list(INITIATORS)}, got {self.role} "
                                  f"{self.scripted!r}")
         elif self.weights is None:
             raise ValueError("a learned PolicyRef needs weights")
@@ -274,6 +274,8 @@ class RolloutWorker:
 
     def _policy(self, ref: PolicyRef) -> GamePolicy:
         """A policy object for one episode in one slot (scripted ones keep per-episode state)."""
+        if ref.scripted == "reactive":
+            return ReactiveInitiator(self.k, self.cfg.pitch.region_centers)
         if ref.scripted:
             return ScriptedInitiator(ref.scripted, self.k, ref.switch_decision)
         return self._learned(ref)

@@ -21,6 +21,8 @@ import numpy as np
 from learners.core import GamePolicy
 
 SCRIPTED = ("nominal", "feint")
+#: Every scripted initiator a :class:`actors.rollout.PolicyRef` can name (``reactive``: :class:`ReactiveInitiator`).
+INITIATORS = (*SCRIPTED, "reactive")
 #: Default feint lead (s before the nominal contact): above the commitment lead, below the readable lead.
 FEINT_LEAD_S = 0.45
 
@@ -100,4 +102,4 @@ def feint_decision(t_contact: float, decision_hz: float, lead_s: float = FEINT_L
     return max(1, int(round((t_contact - lead_s) * decision_hz)))
 
 
-__all__ = ["FEINT_LEAD_S", "REACT_M", "SCRIPTED", "ReactiveInitiator", "ScriptedInitiator", "feint_decision"]
+__all__ = ["FEINT_LEAD_S", "INITIATORS", "REACT_M", "SCRIPTED", "ReactiveInitiator", "ScriptedInitiator", "feint_decision"]

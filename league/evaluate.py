@@ -1,13 +1,15 @@
 """Play any policy of a run against any other, or against a scripted shooter.
 
-``python -m league.evaluate RUN_DIR --responder latest|ID|meta --initiator latest|ID|meta|nominal|feint
+``python -m league.evaluate RUN_DIR --responder latest|ID|meta --initiator latest|ID|meta|nominal|feint|reactive
 --episodes N --seed S [--local] [--json]``
 
 - ``latest``: the newest pool member of the role; ``ID``: pool member ``ID``; ``meta``: the run's meta-strategy
   over the pool (the configured solver on the pool's payoffs; one member drawn per episode);
 - ``nominal``: a scripted initiator that aims at one region, drawn per episode, at every decision;
   ``feint``: the same with one late switch to the next region, :data:`actors.scripted.FEINT_LEAD_S` before
-  the contact time of a nominal episode played first.
+  the contact time of a nominal episode played first; ``reactive``: the paper's reactive initiator
+  (:class:`actors.scripted.ReactiveInitiator`: revises away from the keeper's observed early motion while its
+  body can act), so a learned keeper plays the same protocol as the scripted responders A/D/E/F.
 
 Prints ``save_rate`` with its Jeffreys 95 % interval, the outcomes, the concentration ``m``, revisions per
 episode and the coverage cells (:func:`league.metrics.episode_metrics`). A role's choice that names no
@@ -23,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from actors.rollout import Mixture, PolicyRef
-from actors.scripted import SCRIPTED, feint_decision
+from actors.scripted import INITIATORS, feint_decision
 from common.cli import OneLineParser
 from configs.loader import exit_on_config_error
 from configs.schema import RunConfig
@@ -34,10 +36,10 @@ from league.trainer import Counters, LeagueEvaluator, Policies, derive_seed
 
 def check_choice(role: str, choice: str, pool: LocalPolicyPool) -> str | None:
     """Why ``choice`` names no policy of ``role`` in ``pool`` (None when it does)."""
-    scripted = role == "initiator" and choice in SCRIPTED
+    scripted = role == "initiator" and choice in INITIATORS
     if choice in ("latest", "meta") or scripted or (choice.isdigit() and int(choice) < pool.size(role)):
         return None
-    extra = ", nominal, feint" if role == "initiator" else ""
+    extra = ", " + ", ".join(INITIATORS) if role == "initiator" else ""
     return f"--{role} {choice!r}: not latest, meta{extra} or a member id below {pool.size(role)}"
 
 
@@ -51,7 +53,7 @@ def choose(role: str, choice: str, pool: LocalPolicyPool, policies: Policies, me
         return Mixture.of(policies.member(role, pool.latest(role).member_id))
     if choice == "meta":
         return policies.mixture(role, getattr(meta, role))
-    if choice in SCRIPTED:
+    if choice in INITIATORS:
         return Mixture.of(PolicyRef("initiator", scripted=choice, switch_decision=switch_decision))
     return Mixture.of(policies.member(role, int(choice)))
 
@@ -60,7 +62,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     ap = OneLineParser(prog="python -m league.evaluate", description=__doc__.splitlines()[0])
     ap.add_argument("run_dir", help="a league run directory")
     ap.add_argument("--responder", default="latest", help="latest | ID | meta")
-    ap.add_argument("--initiator", default="latest", help="latest | ID | meta | nominal | feint")
+    ap.add_argument("--initiator", default="latest", help="latest | ID | meta | nominal | feint | reactive")
     ap.add_argument("--episodes", type=int, default=40, help="evaluation episodes")
     ap.add_argument("--seed", type=int, default=0, help="seed of the episodes")
     ap.add_argument("--local", action="store_true", help="run in this process (no Ray)")

@@ -96,3 +96,23 @@ def test_scripted_shooters_and_mixtures():
         PolicyRef("responder", scripted="nominal")
     with pytest.raises(ValueError, match="swapped"):
         worker.evaluate(EvalRequest(Mixture.of(keeper), nominal, episodes=1, seed=0))
+
+
+def test_reactive_shooter_revises_away_from_an_early_dive():
+    """Real skills: against a keeper that dives toward region 0 at once, the reactive initiator ends every
+    episode aiming at region 1, revising in those that drew region 0."""
+    import torch
+
+    cfg = load(RunConfig, "configs/smoke.yaml", ["env.timing.history_len=2"])
+    worker = RolloutWorker(cfg.env, cfg.learner, num_envs=1)
+    learner = PPOLearner(worker.specs["responder"], cfg.learner, total_updates=1, seed=0)
+    with torch.no_grad():                          # hazard head: commit at once (u0), to region 0
+        learner.model.actor[-1].bias.copy_(torch.tensor([20.0, 20.0, -20.0]))
+    keeper = PolicyRef("responder", 0, 0, Stored(value=learner.weights()))
+    reactive = Mixture.of(PolicyRef("initiator", scripted="reactive"))
+    res = worker.evaluate(EvalRequest(reactive, Mixture.of(keeper), episodes=4, seed=2, record=4))
+    centers = cfg.env.pitch.region_centers
+    finals = [rec[-1].shooter_target for rec in res.recordings]
+    firsts = [rec[0].shooter_target for rec in res.recordings]
+    assert finals == [centers[1]] * 4, (firsts, finals)
+    assert centers[0] in firsts                     # at least one episode drew the keeper's side and revised

@@ -24,7 +24,8 @@ def run_dir(tmp_path_factory):
     return d
 
 
-@pytest.mark.parametrize("responder,initiator", [("latest", "nominal"), ("meta", "latest"), ("0", "meta")])
+@pytest.mark.parametrize("responder,initiator", [("latest", "nominal"), ("meta", "latest"), ("0", "meta"),
+                                                ("latest", "reactive")])
 def test_evaluate_prints_the_save_rate_with_its_interval(run_dir, responder, initiator):
     proc = _run("league.evaluate", str(run_dir), "--responder", responder, "--initiator", initiator,
                 "--episodes", "4", "--seed", "3", "--local", "--json")
