@@ -20,8 +20,8 @@ Two action heads turn the actor MLP's outputs ``u`` into the Categorical's logit
   period ``Δt``. ``PolicySpec.hazard_step`` = ``Δt / T``. At initialisation (``u ≈ 0``) the time of the first
   commitment is exponential with mean ``T`` whatever the decision rate, instead of geometric with mean
   1.5 decisions as under ``categorical`` with K = 2: neutral in continuous time, not in decision count.
-  The entropy that :meth:`ActorCritic.evaluate` reports for the PPO bonus is the side choice's: the bonus
-  keeps the choice of side open without pulling the per-decision commitment toward one half.
+  The PPO entropy bonus is that of the whole per-decision distribution under either head (an entropy of the
+  side choice alone was tried: ``docs/RESULTS.md``, league).
 
 The paper's optional fine-offset Gaussian head (a continuous lateral offset inside the aimed region) is not
 built: the strategic action is the region index, and the game layer maps it to the region centre.
@@ -194,18 +194,13 @@ class ActorCritic(nn.Module):
 
     def evaluate(self, obs: torch.Tensor, actions: torch.Tensor, logit_offsets: torch.Tensor | None = None
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(log π(actions | obs), entropy (module docstring), value), each [B] — what the PPO loss needs. ``logit_offsets``
+        """(log π(actions | obs), entropy, value), each [B] — what the PPO loss needs. ``logit_offsets``
         [B, n_actions] are added to the logits first (the behaviour policy's exploration offsets)."""
-        flat = self._flat(obs)
-        u, value = self.actor(flat), self.critic(flat).squeeze(-1)
-        logits = head_logits(u, self.spec.head, self.spec.hazard_step)
+        logits, value = self.forward(obs)
         if logit_offsets is not None and logit_offsets.shape[-1]:
             logits = logits + logit_offsets
         dist = Categorical(logits=logits)
-        # the bonus keeps the *choice* open: under the hazard head that is the side, not the wait/commit coin,
-        # whose per-decision entropy peaks at committing half the time (the eager start the head avoids)
-        entropy = dist.entropy() if self.spec.head == "categorical" else Categorical(logits=u[:, 1:]).entropy()
-        return dist.log_prob(actions), entropy, value
+        return dist.log_prob(actions), dist.entropy(), value
 
 
 __all__ = ["ActorCritic", "PolicySpec", "Role", "head_logits", "mlp", "num_actions", "policy_spec"]

@@ -66,16 +66,3 @@ def test_evaluate_scores_actions_under_the_head():
     ref = torch.log_softmax(head_logits(model.actor(obs.flatten(1)), "hazard", 1 / 60), -1)
     torch.testing.assert_close(logp, ref.gather(1, actions[:, None]).squeeze(1))
 
-
-def test_hazard_entropy_bonus_is_the_side_choice_only():
-    """Maximising the bonus must not pull a waiting keeper toward committing: under the hazard head the
-    entropy is that of the side softmax, whatever the commitment rate."""
-    cfg = load(RunConfig, overrides=KEEP)
-    model = ActorCritic.from_spec(policy_spec("responder", (2, 3), cfg.env, cfg.learner), seed=1)
-    obs = torch.randn(8, 2, 3)
-    _, entropy, _ = model.evaluate(obs, torch.zeros(8, dtype=torch.long))
-    u = model.actor(obs.flatten(1))
-    torch.testing.assert_close(entropy, torch.distributions.Categorical(logits=u[:, 1:]).entropy())
-    with torch.no_grad():
-        model.actor[-1].bias[0] += 5.0                       # a much higher commitment rate
-    torch.testing.assert_close(model.evaluate(obs, torch.zeros(8, dtype=torch.long))[1], entropy)
