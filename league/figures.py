@@ -114,7 +114,7 @@ PANELS: tuple[tuple[str, str, tuple[float, float] | None, tuple[tuple[str, str, 
     ("policy entropy", "entropy (nats)", None, (("initiator/entropy", "initiator", _INIT_COLOR),
                                                 ("responder/entropy", "responder", _RESP_COLOR))),
     ("waiting, reading and concentration", "share", _RATE,
-     (("responder_wait", "keeper defers before contact", _RESP_COLOR),
+     (("responder_wait", "keeper still ready before contact", _RESP_COLOR),
       ("responder_read", "keeper covers the ball's side after contact", _ARCHIVE_COLOR),
       ("concentration_m", "concentration m of realized sides", _INIT_COLOR))),
 )
