@@ -102,6 +102,17 @@ def _run_config(args: argparse.Namespace) -> RunConfig:
     return load(RunConfig, path)
 
 
+def check_head(member, cfg: RunConfig) -> None:
+    """Refuse a member whose recorded action head is not the one its run trained (a pool written before heads
+    were recorded says nothing, which reads as categorical: exporting it as such would change the policy)."""
+    want = "hazard" if member.role == "responder" and cfg.learner.responder_head == "hazard" else "categorical"
+    got = str(member.metadata.get("head", "categorical"))
+    if got != want:
+        raise CliError(f"pool member {member.key} records a {got} action head but its run config trains a {want} "
+                       f"head (learner.responder_head); give the run's own --config, or export from a pool "
+                       f"written by this version")
+
+
 def _main(args: argparse.Namespace) -> int:
     if args.cmd == "keygen":
         passphrase = None if args.no_passphrase else read_passphrase(args.passphrase_file)
@@ -113,6 +124,7 @@ def _main(args: argparse.Namespace) -> int:
         key = load_private_key(args.key, passphrase)
         member = read_pool_member(args.member)
         cfg = _run_config(args)
+        check_head(member, cfg)
         m = export_bundle(member, key, args.out, env=cfg.env, version=args.version, force=args.force,
                           activation=args.activation, actor_prefix=args.actor_prefix, fields=args.obs_fields)
         print(f"exported {member.key} -> {args.out} ({m.role}/{m.robot} v{m.version}, {len(m.actions)} actions, "

@@ -361,3 +361,27 @@ def test_a_member_of_exactly_the_size_limit_is_not_refused_for_its_size(make_bun
                  (E.SIGNATURE_FILE, files[E.SIGNATURE_FILE])])
     got, _ = V.read_bundle_files(data)
     assert len(got[E.WEIGHTS_FILE]) == V.MAX_FILE_BYTES
+
+
+def test_cli_export_refuses_a_member_whose_head_is_not_its_runs(tmp_path, keys, capsys, tools):
+    """A responder of a run with the hazard head whose pool JSON records no head (written before heads were
+    recorded) would be exported as a categorical policy: refused in one line, nothing written. With the head
+    recorded it exports, and the bundle carries it."""
+    import dataclasses
+
+    from configs.loader import dump
+    from configs.schema import RunConfig
+
+    cfg = RunConfig(env=dataclasses.replace(tools.env(), wait_action="keep"))
+    cfg = dataclasses.replace(cfg, learner=dataclasses.replace(cfg.learner, responder_head="hazard"))
+    dump(cfg, tmp_path / "cfg.yaml")
+    out = tmp_path / "go2.tar"
+    old = tools.write(tmp_path / "old", "responder", tools.tensors(3))
+    args = ["export", "--key", str(keys.private), "--out", str(out), "--version", "1", "--config", str(tmp_path / "cfg.yaml")]
+    assert cli.main([*args, "--member", str(old)]) == 2
+    assert "records a categorical action head but its run config trains a hazard head" in _one_error_line(capsys)
+    assert not out.exists()
+    new = tools.write(tmp_path / "new", "responder", tools.tensors(3), head="hazard", hazard_step=1 / 60)
+    assert cli.main([*args, "--member", str(new)]) == 0
+    manifest = _verify(out, keys).manifest
+    assert manifest.network.head == "hazard" and manifest.actions[0] == "wait"
