@@ -25,6 +25,7 @@ Calling loop (also what the tests drive, to kill a runner mid-episode)::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -218,13 +219,20 @@ class Match:
 
 def check_layouts(verified: dict[str, Bundle], cfg: RunConfig) -> None:
     """Refuse bundles whose observation frames are not the ones this world sends (every frame would be
-    refused as ``wrong_dim`` and every decision answered late)."""
+    refused as ``wrong_dim`` and every decision answered late). The robot side does not run the frozen intent
+    estimator (:class:`deploy.sim.SimWorld` builds its env without one), so its keeper frames carry no ŷ
+    whatever ``env.estimator`` says: a keeper trained with ŷ is refused by name."""
     from league.run import policy_specs
 
-    specs = policy_specs(cfg)
+    specs = policy_specs(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, estimator="")))
+    k = cfg.env.pitch.num_regions
     for robot, role in (("g1", "initiator"), ("go2", "responder")):
         obs = verified[robot].manifest.obs
         want = specs[role].obs_shape
+        if role == "responder" and (obs.history_len, obs.frame_dim) == (want[0], want[1] + k):
+            raise BundleError(f"{robot}'s bundle reads the intent estimator's ŷ ({obs.history_len}x{obs.frame_dim}); "
+                              f"the robot side does not run the estimator yet, so this world sends "
+                              f"{want[0]}x{want[1]}: deploy a keeper trained with env.estimator empty")
         if (obs.history_len, obs.frame_dim) != want:
             raise BundleError(f"{robot}'s bundle reads {obs.history_len}x{obs.frame_dim} observation histories; "
                               f"this world sends {want[0]}x{want[1]} (re-export it from a pool trained on this env)")

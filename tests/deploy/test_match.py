@@ -9,6 +9,8 @@ so the 2-period bound is the same claim at any pace (real-time runs: docs/RESULT
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import signal
 import subprocess
@@ -89,3 +91,8 @@ def test_bundles_reading_another_frame_width_are_refused_before_the_match():
         check_layouts({"g1": fake("initiator"), "go2": fake("responder", -3)}, cfg)
     with pytest.raises(BundleError, match="g1's bundle reads"):
         check_layouts({"g1": fake("initiator", -1), "go2": fake("responder")}, cfg)
+    # a keeper trained with the estimator's ŷ: its run config names one, but the robot side sends no ŷ
+    trained = RunConfig(env=dataclasses.replace(cfg.env, estimator="runs/estimator"))
+    with pytest.raises(BundleError, match="reads the intent estimator's ŷ"):
+        check_layouts({"g1": fake("initiator"), "go2": fake("responder", cfg.env.pitch.num_regions)}, trained)
+    check_layouts({"g1": fake("initiator"), "go2": fake("responder")}, trained)
