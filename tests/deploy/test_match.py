@@ -10,7 +10,6 @@ so the 2-period bound is the same claim at any pace (real-time runs: docs/RESULT
 from __future__ import annotations
 
 import dataclasses
-
 import json
 import signal
 import subprocess
