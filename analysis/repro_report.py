@@ -81,19 +81,27 @@ def league_table_sentence(t: dict[str, Any]) -> str:
     """A plain sentence on what the pooled cells say about the learned keeper."""
     k1, n1 = (int(x) for x in t["p1"].split("/"))
     k2, n2 = (int(x) for x in t["p2"].split("/"))
-    ready = sum(int(r["pC"].split("/")[1]) for r in t["runs"].values())
+    pcs = [tuple(int(x) for x in r["pC"].split("/")) for r in t["runs"].values()]
+    kc, ready = sum(k for k, _ in pcs), sum(n for _, n in pcs)
     total = n1 + n2 + ready
-    return (f"of the {total} traced episodes that fall in a cell the keeper was committed to the wrong side at contact in {n2} "
-            f"({n2 / total:.0%}) and still ready in {ready} ({ready / total:.0%}); committed to the ball's side it "
-            f"saved {k1}/{n1}. The league's keeper has not learned to wait (issue 10)"
-            + (": with p̃C at 0 in every run the ceiling μ̄ sits at its uniform bound 1/K, so the posterior says "
-               "what the learned keeper does (its deferral is worth nothing), not what the body allows (DIC-Map's "
-               "interventional p_C)." if all(r["pC"].startswith("0/") for r in t["runs"].values()) else
-               ", so these cells say what the learned keeper does rather than what the body allows."))
+    head = (f"of the {total} traced episodes that fall in a cell the keeper was committed to the wrong side at contact "
+            f"in {n2} ({n2 / total:.0%}) and still ready in {ready} ({ready / total:.0%}), saving {kc}/{ready} from "
+            f"there; committed to the ball's side it saved {k1}/{n1}.")
+    if kc == 0:
+        return head + (" The league's keeper has not learned to wait and read: with p̃C at 0 in every run the ceiling "
+                       "μ̄ sits at its uniform bound 1/K, so the posterior says what the learned keeper does (its "
+                       "deferral is worth nothing), not what the body allows (DIC-Map's interventional p_C).")
+    waited = ("Where the learned keeper waited it mostly read the side and saved" if 2 * kc >= ready else
+              "Even where the learned keeper waited it seldom saved")
+    return head + (f" {waited}; these cells say what the learned keeper does (how often it waits, issue 10) rather "
+                   "than what the body allows (DIC-Map's interventional p_C).")
+
 
 V2_NOT_RUN = "league run v2 (β 0.9) for Table II (`reproduce --league-table DIR RUN_V1 RUN_V2` takes it once run)"
 NOT_BUILT = (
-    "learned league responders/initiators under the same protocols (ours are scripted: A, D, E, early, F)",
+    "learned league responders/initiators in this report's protocol tables (ours are scripted: A, D, E, early, F; "
+    "`python -m league.evaluate RUN --responder latest --initiator nominal|reactive|feint` plays a league keeper "
+    "under the same protocols, docs/RESULTS.md)",
     V2_NOT_RUN,
     "the Policy-F lateral prediction error (our estimator is a side classifier and predicts no crossing point)",
 )

@@ -428,8 +428,8 @@ def league_table(directory: Path, runs: Sequence[str], draws: int = 100_000, see
     draws_a = posterior_draws(res.p1, res.p2, Count(*cells[0].pc), cells[0].m, res.k, min(draws, 20_000), seed)
     table["figure"] = str(_posterior_figure(draws_a, cells[0].m, res.k, fig_dir).relative_to(directory))
     results["league_table_ii"] = table
-    if "v2" in table["runs"]:
-        results["not_built"] = [x for x in results.get("not_built", []) if x != rr.V2_NOT_RUN]
+    # what this code does not build (the stored list may be older than the code that re-renders it)
+    results["not_built"] = [x for x in rr.NOT_BUILT if not ("v2" in table["runs"] and x == rr.V2_NOT_RUN)]
     path.write_text(json.dumps(results, indent=2) + "\n")
     return rerender(directory)
 

@@ -175,3 +175,13 @@ def test_render_markdown_shows_e_and_the_reactive_extras() -> None:
     assert "revised before contact in 0/3 F episodes" in md
     assert "**Decoy (E vs D):**" in md
     assert "responder E" not in "".join(rr.NOT_BUILT)
+
+
+def test_league_sentence_says_whether_the_keeper_saved_from_its_ready_stance():
+    base = {"p1": "3/4", "p2": "1/10"}
+    never = rr.league_table_sentence({**base, "runs": {"v1": {"pC": "0/6"}, "v2": {"pC": "0/2"}}})
+    assert "still ready in 8 (36%), saving 0/8" in never and "uniform bound" in never
+    waited = rr.league_table_sentence({**base, "runs": {"v1": {"pC": "5/6"}}})
+    assert "saving 5/6 from there" in waited and "uniform bound" not in waited and "mostly read" in waited
+    seldom = rr.league_table_sentence({**base, "runs": {"v1": {"pC": "1/6"}}})
+    assert "seldom saved" in seldom and "mostly" not in seldom
