@@ -126,7 +126,8 @@ def _main(args: argparse.Namespace) -> int:
         cfg = _run_config(args)
         check_head(member, cfg)
         m = export_bundle(member, key, args.out, env=cfg.env, version=args.version, force=args.force,
-                          activation=args.activation, actor_prefix=args.actor_prefix, fields=args.obs_fields)
+                          activation=args.activation, actor_prefix=args.actor_prefix, fields=args.obs_fields,
+                          estimator=cfg.env.estimator or None)
         print(f"exported {member.key} -> {args.out} ({m.role}/{m.robot} v{m.version}, {len(m.actions)} actions, "
               f"weights sha256 {m.weights_sha256[:12]}…)")
     elif args.cmd == "verify":

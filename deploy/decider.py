@@ -72,9 +72,11 @@ class Decider:
                  rng: np.random.Generator | None = None) -> None:
         self.policy = policy
         self.obs = policy.manifest.obs
-        self.check = FrameCheck(self.obs)
+        self.check = FrameCheck(self.obs, policy.wire_dim)
         self.gate = SafetyGate(policy.n_actions, safe_action=policy.manifest.safe_action, config=safety)
         self.window = HistoryWindow(policy.history_len, policy.frame_dim)
+        # a bundle with an intent estimator: the robot sends frames without ŷ, the runner appends it
+        self.wire = HistoryWindow(policy.history_len, policy.wire_dim) if policy.manifest.estimator else None
         self.greedy = greedy
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.episode: int | None = None
@@ -85,15 +87,27 @@ class Decider:
         self.watchdog_safe_sent = False
 
     def _restart(self) -> None:
-        self.window.clear()
+        self._clear()
         self.history_resets += 1
+
+    def _clear(self) -> None:
+        self.window.clear()
+        if self.wire is not None:
+            self.wire.clear()
+
+    def _push(self, values: np.ndarray) -> None:
+        if self.wire is None:
+            self.window.push(values)
+            return
+        self.wire.push(values)
+        self.window.push(np.concatenate([np.asarray(values, np.float64), self.policy.y_hat(self.wire.array())]))
 
     def on_frame(self, values: np.ndarray, *, stamp: float, episode: int, estop: bool) -> Decision | None:
         """Check, admit and decide on one frame; None if it is refused (the reason is counted)."""
         if episode != self.episode:
             self.episode, self.last_stamp = episode, None
             self.gate.reset()
-            self.window.clear()
+            self._clear()
         reason = self.check(values)
         if reason is None and self.last_stamp is not None and not stamp > self.last_stamp:
             reason = "stale"
@@ -105,7 +119,7 @@ class Decider:
         if self.last_stamp is not None and stamp - self.last_stamp > self.gate.config.watchdog_s:
             self._restart()                               # a gap: never a history across it
         self.last_stamp = stamp
-        self.window.push(values)
+        self._push(values)
         self.gate.watchdog.feed(stamp)
         self.accepted += 1
         self.watchdog_safe_sent = False

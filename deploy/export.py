@@ -39,11 +39,14 @@ from deploy.keys import key_id
 from deploy.manifest import (
     ACTIVATIONS,
     BUNDLE_FORMAT,
+    EST_NORM_MEAN,
+    EST_NORM_VAR,
     NORM_MEAN,
     NORM_VAR,
     ROLE_ROBOT,
     ROLES,
     BundleError,
+    Estimator,
     Layer,
     Manifest,
     Network,
@@ -186,14 +189,37 @@ def _norm_tensor(tensors: Mapping[str, np.ndarray], root: str, kind: str) -> np.
     return None
 
 
+def estimator_contents(directory: str | Path) -> tuple[Estimator, dict[str, np.ndarray]]:
+    """The bundle's view of a frozen intent estimator directory (``learners.estimator``; hash-checked on load)."""
+    from learners.estimator import EstimatorModel
+
+    try:
+        model = EstimatorModel.load(directory)
+    except (OSError, ValueError, KeyError) as exc:
+        raise BundleError(f"intent estimator {directory}: {exc}") from None
+    tensors = model.tensors()
+    out = {f"estimator.{k}": _float32(v, k) for k, v in tensors.items() if k.startswith("net.")}
+    names = sorted((k for k in out if k.endswith(".weight")), key=lambda k: int(k.split(".")[2]))
+    layers = tuple(Layer(weight=w, bias=w[:-len("weight")] + "bias" if w[:-len("weight")] + "bias" in out else None,
+                         activation="identity" if i == len(names) - 1 else "tanh") for i, w in enumerate(names))
+    if float(np.asarray(tensors["obs_norm.count"]).reshape(-1)[0]) > 0:
+        out[EST_NORM_MEAN] = _float32(tensors["obs_norm.mean"], "estimator normaliser mean")
+        out[EST_NORM_VAR] = _float32(tensors["obs_norm.var"], "estimator normaliser var")
+    est = Estimator(history_len=model.obs_shape[0], frame_dim=model.obs_shape[1], num_sides=model.num_sides,
+                    layers=layers, norm_eps=model.normalizer.eps, norm_clip=model.normalizer.clip)
+    return est, out
+
+
 def build_bundle_contents(member: PoolMember, *, env: EnvConfig, version: int, activation: str | None = None,
                           actor_prefix: str | None = None, fields: Sequence[str] | None = None,
-                          norm_eps: float = 1e-8, norm_clip: float = 10.0,
+                          norm_eps: float = 1e-8, norm_clip: float = 10.0, estimator: str | Path | None = None,
                           created_time: float | None = None) -> tuple[Manifest, dict[str, np.ndarray]]:
     """The manifest (``weights_sha256`` not yet filled) and float32 tensors of ``member``'s bundle.
 
     The observation layout is the member's ``obs_shape`` ``[history_len, frame_dim]``, which must match the
-    env's ``timing.history_len``; the action count comes from the last layer, the robot from the role.
+    env's ``timing.history_len``; the action count comes from the last layer, the robot from the role. A
+    responder trained on frames with ŷ takes its frozen intent estimator from the directory ``estimator``
+    (the run's ``env.estimator``) into the bundle: the robot sends frames without ŷ and the runner appends it.
     """
     meta = member.metadata
     act = activation or meta.get("activation") or "tanh"
@@ -227,6 +253,13 @@ def build_bundle_contents(member: PoolMember, *, env: EnvConfig, version: int, a
     names = tuple(fields) if fields else tuple(
         meta.get("obs_fields") or default_fields(role, frame_dim, n_actions if role == "initiator" else n_actions - 1))
     ranges = [default_range(f) for f in names]
+    est = None
+    if estimator and role == "responder" and frame_dim != len(_RESPONDER_FIELDS):
+        est, est_tensors = estimator_contents(estimator)
+        out.update(est_tensors)
+    elif role == "responder" and frame_dim == len(_RESPONDER_FIELDS) + n_actions - 1:
+        raise BundleError(f"pool member {member.key} reads the intent estimator's ŷ; export it with the run's "
+                          f"env.estimator (its config names none)")
     from swbc.robots import g1, go2
 
     manifest = Manifest(
@@ -240,6 +273,7 @@ def build_bundle_contents(member: PoolMember, *, env: EnvConfig, version: int, a
                         hazard_step=float(meta.get("hazard_step", 0.0))),
         source=Source(member=member.key, member_id=member.member_id, content_hash=member.content_hash),
         weights_sha256="0" * 64, created_time=time.time() if created_time is None else created_time, env=env,
+        estimator=est,
     )
     check_tensors(manifest, out)
     return manifest, out

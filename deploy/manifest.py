@@ -174,6 +174,36 @@ class Network:
 
 
 @dataclass(frozen=True)
+class Estimator:
+    """The frozen intent estimator f_ω a keeper policy reads: ``layers`` (tanh hidden, identity last) map the
+    history of the ``frame_dim`` columns the robot side sends to K side logits; ŷ = softmax is appended to each
+    frame, so the policy's frames are ``frame_dim + num_sides`` wide. Its normaliser (tensors
+    :data:`EST_NORM_MEAN` / :data:`EST_NORM_VAR`, optional) is ``clip((x - mean) / sqrt(var + eps), -clip, clip)``."""
+
+    history_len: int
+    frame_dim: int
+    num_sides: int
+    layers: tuple[Layer, ...]
+    norm_eps: float = 1e-8
+    norm_clip: float = 10.0
+
+    def __post_init__(self) -> None:
+        check_int(self.history_len, "estimator.history_len", 1)
+        check_int(self.frame_dim, "estimator.frame_dim", 1)
+        check_int(self.num_sides, "estimator.num_sides", 2)
+        if not isinstance(self.layers, (list, tuple)) or not self.layers \
+                or not all(isinstance(layer, Layer) for layer in self.layers):
+            raise BundleError("manifest estimator.layers must be a non-empty list of layers")
+        object.__setattr__(self, "layers", tuple(self.layers))
+        if not (_finite(self.norm_eps) and self.norm_eps > 0 and _finite(self.norm_clip) and self.norm_clip > 0):
+            raise BundleError("manifest estimator norm_eps and norm_clip must be positive numbers")
+
+
+EST_NORM_MEAN = "estimator.obs_norm.mean"
+EST_NORM_VAR = "estimator.obs_norm.var"
+
+
+@dataclass(frozen=True)
 class Source:
     """The pool member a bundle was exported from (its content hash is :data:`HASH_SCHEME`)."""
 
@@ -205,6 +235,7 @@ class Manifest:
     created_time: float
     env: EnvConfig
     format: str = BUNDLE_FORMAT
+    estimator: Estimator | None = None
 
     def __post_init__(self) -> None:
         if self.format != BUNDLE_FORMAT:
@@ -223,6 +254,12 @@ class Manifest:
             raise BundleError(f"manifest weights_sha256 must be a hex sha256, got {self.weights_sha256!r}")
         if not _finite(self.created_time) or self.created_time < 0:
             raise BundleError(f"manifest created_time must be a finite unix time, got {self.created_time!r}")
+        est = self.estimator
+        if est is not None and (self.role != "responder" or est.history_len != self.obs.history_len
+                                or est.frame_dim + est.num_sides != self.obs.frame_dim):
+            raise BundleError(f"manifest estimator reads {est.history_len}x{est.frame_dim} histories with "
+                              f"{est.num_sides} sides; a responder's {self.obs.history_len}x{self.obs.frame_dim} "
+                              f"frames must be those plus ŷ")
         object.__setattr__(self, "created_time", float(self.created_time))
         if not isinstance(self.env, EnvConfig):
             raise BundleError("manifest env must be an EnvConfig")
@@ -256,6 +293,11 @@ class Manifest:
             "weights_sha256": self.weights_sha256,
             "created_time": self.created_time,
             "env": to_dict(self.env),
+            **({} if self.estimator is None else {"estimator": {
+                "history_len": self.estimator.history_len, "frame_dim": self.estimator.frame_dim,
+                "num_sides": self.estimator.num_sides, "norm_eps": self.estimator.norm_eps,
+                "norm_clip": self.estimator.norm_clip,
+                "layers": [[lay.weight, lay.bias, lay.activation] for lay in self.estimator.layers]}}),
         }
 
     @classmethod
@@ -263,19 +305,21 @@ class Manifest:
         """Strictly parse a manifest object: every key known, every value typed (:class:`BundleError` if not)."""
         top = json_object(data, "manifest", required=("format", "role", "robot", "version", "num_joints", "obs",
                                                       "actions", "network", "source", "weights_sha256",
-                                                      "created_time", "env"))
+                                                      "created_time", "env"), optional=("estimator",))
         obs = json_object(top["obs"], "manifest obs", required=("history_len", "frame_dim", "fields", "low", "high"),
                           optional=("norm_eps", "norm_clip"))
         net = json_object(top["network"], "manifest network", required=("hidden", "activation", "layers"),
                           optional=("head", "hazard_step"))
         src = json_object(top["source"], "manifest source", required=("member", "member_id", "content_hash"))
-        if not isinstance(net["layers"], list):
-            raise BundleError("manifest network.layers must be a list of [weight, bias, activation]")
-        layers = []
-        for i, entry in enumerate(net["layers"]):
-            if not isinstance(entry, list) or len(entry) != 3:
-                raise BundleError(f"manifest network.layers[{i}] must be [weight, bias, activation], got {entry!r}")
-            layers.append(Layer(weight=entry[0], bias=entry[1], activation=entry[2]))
+        layers = _layers(net["layers"], "network")
+        estimator = None
+        if "estimator" in top:
+            est = json_object(top["estimator"], "manifest estimator",
+                              required=("history_len", "frame_dim", "num_sides", "layers"),
+                              optional=("norm_eps", "norm_clip"))
+            estimator = Estimator(history_len=est["history_len"], frame_dim=est["frame_dim"],
+                                  num_sides=est["num_sides"], layers=tuple(_layers(est["layers"], "estimator")),
+                                  norm_eps=est.get("norm_eps", 1e-8), norm_clip=est.get("norm_clip", 10.0))
         if not isinstance(top["env"], dict):
             raise BundleError("manifest env must be a JSON object")
         try:
@@ -292,11 +336,22 @@ class Manifest:
             network=Network(hidden=net["hidden"], activation=net["activation"], layers=tuple(layers),
                             head=net.get("head", "categorical"), hazard_step=net.get("hazard_step", 0.0)),
             source=Source(member=src["member"], member_id=src["member_id"], content_hash=src["content_hash"]),
-            weights_sha256=top["weights_sha256"], created_time=top["created_time"], env=env,
+            weights_sha256=top["weights_sha256"], created_time=top["created_time"], env=env, estimator=estimator,
         )
 
 
 # ------------------------------------------------------------------------------------------- helpers
+def _layers(entries: Any, what: str) -> list[Layer]:
+    if not isinstance(entries, list):
+        raise BundleError(f"manifest {what}.layers must be a list of [weight, bias, activation]")
+    layers = []
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, list) or len(entry) != 3:
+            raise BundleError(f"manifest {what}.layers[{i}] must be [weight, bias, activation], got {entry!r}")
+        layers.append(Layer(weight=entry[0], bias=entry[1], activation=entry[2]))
+    return layers
+
+
 def _finite(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
 

@@ -221,7 +221,8 @@ def check_layouts(verified: dict[str, Bundle], cfg: RunConfig) -> None:
     """Refuse bundles whose observation frames are not the ones this world sends (every frame would be
     refused as ``wrong_dim`` and every decision answered late). The robot side does not run the frozen intent
     estimator (:class:`deploy.sim.SimWorld` builds its env without one), so its keeper frames carry no ŷ
-    whatever ``env.estimator`` says: a keeper trained with ŷ is refused by name."""
+    whatever ``env.estimator`` says: a keeper trained with ŷ needs a bundle that carries its estimator (the
+    runner appends ŷ), and one without is refused by name."""
     from league.run import policy_specs
 
     specs = policy_specs(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, estimator="")))
@@ -229,10 +230,13 @@ def check_layouts(verified: dict[str, Bundle], cfg: RunConfig) -> None:
     for robot, role in (("g1", "initiator"), ("go2", "responder")):
         obs = verified[robot].manifest.obs
         want = specs[role].obs_shape
-        if role == "responder" and (obs.history_len, obs.frame_dim) == (want[0], want[1] + k):
+        if role == "responder" and verified[robot].manifest.estimator is not None:
+            obs = dataclasses.replace(obs, frame_dim=obs.frame_dim - k, fields=obs.fields[:-k], low=obs.low[:-k],
+                                      high=obs.high[:-k])         # the runner appends ŷ itself
+        elif role == "responder" and (obs.history_len, obs.frame_dim) == (want[0], want[1] + k):
             raise BundleError(f"{robot}'s bundle reads the intent estimator's ŷ ({obs.history_len}x{obs.frame_dim}); "
                               f"the robot side does not run the estimator yet, so this world sends "
-                              f"{want[0]}x{want[1]}: deploy a keeper trained with env.estimator empty")
+                              f"{want[0]}x{want[1]}: export it with its run's estimator")
         if (obs.history_len, obs.frame_dim) != want:
             raise BundleError(f"{robot}'s bundle reads {obs.history_len}x{obs.frame_dim} observation histories; "
                               f"this world sends {want[0]}x{want[1]} (re-export it from a pool trained on this env)")

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deploy.manifest import NORM_MEAN, NORM_VAR, BundleError, Manifest
+from deploy.manifest import EST_NORM_MEAN, EST_NORM_VAR, NORM_MEAN, NORM_VAR, BundleError, Manifest
 from deploy.tensors import check_tensors
 from deploy.verify import Bundle
 
@@ -93,6 +93,20 @@ class MlpPolicy:
             self._scale = np.broadcast_to(np.sqrt(var.reshape(-1, self.frame_dim) + obs.norm_eps), shape).copy()
         self._clip = obs.norm_clip
         self._head, self._hazard_step = self.manifest.network.head, self.manifest.network.hazard_step
+        est = self.manifest.estimator
+        self._est_layers: list[tuple[np.ndarray, np.ndarray | None, Activation]] = []
+        self._est_mean: np.ndarray | None = None
+        self._est_scale: np.ndarray | None = None
+        if est is not None:
+            for lay in est.layers:
+                w = np.ascontiguousarray(bundle.tensors[lay.weight], dtype=np.float32)
+                b = None if lay.bias is None else np.ascontiguousarray(bundle.tensors[lay.bias], dtype=np.float32)
+                self._est_layers.append((w.T.copy(), b, ACTIVATION_FNS[lay.activation]))
+            if EST_NORM_MEAN in bundle.tensors:
+                self._est_mean = np.asarray(bundle.tensors[EST_NORM_MEAN], dtype=np.float64)
+                self._est_scale = np.sqrt(np.asarray(bundle.tensors[EST_NORM_VAR], dtype=np.float64) + est.norm_eps)
+        #: Width of the frames the robot side sends: the policy's frames less the ŷ columns it computes itself.
+        self.wire_dim = self.frame_dim - (est.num_sides if est is not None else 0)
 
     @property
     def n_actions(self) -> int:
@@ -131,6 +145,27 @@ class MlpPolicy:
         if self._head == "hazard":
             x = hazard_logits(x, self._hazard_step)
         return x[0] if single else x
+
+    def y_hat(self, wire_history: np.ndarray) -> np.ndarray:
+        """ŷ ``[K]`` (float64, sums to 1) of the bundle's intent estimator for one history of sent frames
+        ``[history_len, wire_dim]``, as :class:`actors.env.PenaltyEnv` appends it in training."""
+        est = self.manifest.estimator
+        if est is None:
+            raise ValueError("this bundle carries no intent estimator")
+        h = np.asarray(wire_history, dtype=np.float64)
+        if h.shape != (est.history_len, est.frame_dim):
+            raise ValueError(f"estimator expects history [{est.history_len}, {est.frame_dim}], got {h.shape}")
+        if self._est_mean is not None and self._est_scale is not None:
+            h = np.clip((h - self._est_mean) / self._est_scale, -est.norm_clip, est.norm_clip)
+        x = h.astype(np.float32).reshape(1, -1)
+        for w_t, b, act in self._est_layers:
+            x = x @ w_t
+            if b is not None:
+                x = x + b
+            x = act(x)
+        z = x[0].astype(np.float64)
+        e = np.exp(z - z.max())
+        return e / e.sum()
 
     def probs(self, history: np.ndarray) -> np.ndarray:
         """π(· | h) in float64 (softmax of the logits), same leading shape as :meth:`logits`."""

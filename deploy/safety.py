@@ -68,10 +68,11 @@ class SafetyConfig:
 class FrameCheck:
     """None if a frame is valid for ``obs``, else a short reason (``wrong_dim``, ``nan``, ``range``)."""
 
-    def __init__(self, obs: ObsLayout) -> None:
-        self.dim = obs.frame_dim
-        self.low = np.asarray(obs.low, dtype=np.float64)
-        self.high = np.asarray(obs.high, dtype=np.float64)
+    def __init__(self, obs: ObsLayout, dim: int | None = None) -> None:
+        """``dim``: check only the first ``dim`` columns (the frames a robot sends when the runner appends ŷ)."""
+        self.dim = obs.frame_dim if dim is None else int(dim)
+        self.low = np.asarray(obs.low, dtype=np.float64)[:self.dim]
+        self.high = np.asarray(obs.high, dtype=np.float64)[:self.dim]
 
     def __call__(self, values: np.ndarray) -> str | None:
         v = np.asarray(values)

@@ -74,16 +74,18 @@ def test_bundles_reading_another_frame_width_are_refused_before_the_match():
     from types import SimpleNamespace
 
     from configs.schema import RunConfig
-    from deploy.manifest import BundleError
+    from deploy.manifest import BundleError, ObsLayout
     from deploy.match import check_layouts
     from league.run import policy_specs
 
     cfg = RunConfig()
     specs = policy_specs(cfg)
 
-    def fake(role, dim_change=0):
+    def fake(role, dim_change=0, estimator=None):
         h, d = specs[role].obs_shape
-        return SimpleNamespace(manifest=SimpleNamespace(obs=SimpleNamespace(history_len=h, frame_dim=d + dim_change)))
+        obs = ObsLayout(history_len=h, frame_dim=d + dim_change, fields=tuple(f"f{i}" for i in range(d + dim_change)),
+                        low=(-1e9,) * (d + dim_change), high=(1e9,) * (d + dim_change))
+        return SimpleNamespace(manifest=SimpleNamespace(obs=obs, estimator=estimator))
 
     check_layouts({"g1": fake("initiator"), "go2": fake("responder")}, cfg)      # the env's layout passes
     with pytest.raises(BundleError, match="go2's bundle reads"):
@@ -95,3 +97,5 @@ def test_bundles_reading_another_frame_width_are_refused_before_the_match():
     with pytest.raises(BundleError, match="reads the intent estimator's ŷ"):
         check_layouts({"g1": fake("initiator"), "go2": fake("responder", cfg.env.pitch.num_regions)}, trained)
     check_layouts({"g1": fake("initiator"), "go2": fake("responder")}, trained)
+    k = cfg.env.pitch.num_regions              # ... and one whose bundle carries the estimator: the runner adds ŷ
+    check_layouts({"g1": fake("initiator"), "go2": fake("responder", k, estimator=object())}, trained)

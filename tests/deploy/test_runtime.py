@@ -149,3 +149,57 @@ def test_manifest_refuses_a_hazard_head_without_its_step(tmp_path, keys, tools):
         Network(hidden=(16, 12), activation="tanh", layers=layers, head="hazard")
     with pytest.raises(BundleError, match="head must be one of"):
         Network(hidden=(16, 12), activation="tanh", layers=layers, head="gaussian")
+
+
+def test_a_bundle_with_the_intent_estimator_rebuilds_the_training_frames(tmp_path, keys, tools):
+    """A keeper trained on frames with ŷ: its bundle carries the frozen estimator, the robot sends frames
+    without ŷ, and the runner's decider appends ŷ itself. Fed the base frames of a real episode (hold skills),
+    its history equals the env's own responder observation at every decision."""
+    import dataclasses
+
+    from actors.env import RESP_FRAME_BASE_DIM, PenaltyEnv
+    from configs.loader import load
+    from configs.schema import RunConfig
+    from deploy.decider import Decider
+    from deploy.safety import SafetyConfig
+    from learners.estimator import EstimatorModel
+
+    h = tools.HISTORY
+    est = EstimatorModel((h, RESP_FRAME_BASE_DIM), 2, (8,), seed=3)
+    est.normalizer.update(np.random.default_rng(0).normal(0, 2, (64, RESP_FRAME_BASE_DIM)))
+    est.save(tmp_path / "est")
+    env_cfg = load(RunConfig, overrides=["env.skills.shooter=hold", "env.skills.keeper=hold",
+                                         f"env.timing.history_len={h}", "env.estimator="]).env
+    width = RESP_FRAME_BASE_DIM + 2
+    stem = tools.write(tmp_path / "pool", "responder", tools.tensors(3, in_dim=h * width, frame=width, norm=False),
+                       obs_shape=(h, width))
+    out = tmp_path / "go2.tar"
+    export_bundle(read_pool_member(stem), load_private_key(keys.private), out, env=env_cfg, version=1,
+                  estimator=tmp_path / "est")
+    policy = MlpPolicy(load_bundle(out, load_public_key(keys.public)))
+    assert policy.manifest.estimator is not None and policy.wire_dim == RESP_FRAME_BASE_DIM
+    hist = np.random.default_rng(1).normal(0, 1, (h, RESP_FRAME_BASE_DIM))
+    np.testing.assert_allclose(policy.y_hat(hist), est.predict(hist[None])[0], atol=1e-6)
+
+    env = PenaltyEnv(dataclasses.replace(env_cfg, estimator=str(tmp_path / "est")), estimator=est)
+    decider = Decider(policy, SafetyConfig())
+    obs, _ = env.reset(seed=4)
+    for t in range(12):
+        frame = obs["responder"][-1]
+        assert decider.on_frame(frame[:RESP_FRAME_BASE_DIM], stamp=0.1 * t, episode=1, estop=False) is not None
+        np.testing.assert_allclose(decider.window.array(), obs["responder"], atol=1e-5)
+        obs, *_ = env.step({"initiator": t % 2, "responder": 0})
+    assert decider.refused == {}
+
+
+def test_an_estimator_reading_member_without_its_estimator_is_refused(tmp_path, keys, tools):
+    from actors.env import RESP_FRAME_BASE_DIM
+    from deploy.manifest import BundleError
+
+    h, width = tools.HISTORY, RESP_FRAME_BASE_DIM + 2
+    stem = tools.write(tmp_path / "pool", "responder", tools.tensors(3, in_dim=h * width, frame=width, norm=False),
+                       obs_shape=(h, width))
+    with pytest.raises(BundleError, match="reads the intent estimator's ŷ; export it with the run's env.estimator"):
+        export_bundle(read_pool_member(stem), load_private_key(keys.private), tmp_path / "x.tar", env=tools.env(),
+                      version=1)
+    assert not (tmp_path / "x.tar").exists()
