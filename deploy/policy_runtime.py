@@ -49,6 +49,29 @@ ACTIVATION_FNS: dict[str, Activation] = {
 }
 
 
+Layers = list[tuple[np.ndarray, np.ndarray | None, Activation]]
+
+
+def _load_layers(layers, tensors) -> Layers:
+    """(Wᵀ, b, activation) per manifest layer, float32 and contiguous."""
+    out: Layers = []
+    for lay in layers:
+        w = np.ascontiguousarray(tensors[lay.weight], dtype=np.float32)
+        b = None if lay.bias is None else np.ascontiguousarray(tensors[lay.bias], dtype=np.float32)
+        out.append((w.T.copy(), b, ACTIVATION_FNS[lay.activation]))
+    return out
+
+
+def _forward(layers: Layers, x: np.ndarray) -> np.ndarray:
+    """``x ← act(x @ Wᵀ + b)`` through ``layers``."""
+    for w_t, b, act in layers:
+        x = x @ w_t
+        if b is not None:
+            x = x + b
+        x = act(x)
+    return x
+
+
 def hazard_logits(u: np.ndarray, hazard_step: float) -> np.ndarray:
     """Logits of a hazard head from its inputs ``u`` [B, A]: ``log π(wait) = -λΔt`` with ``λΔt = exp(u_0) ·
     hazard_step``, ``log π(1 + k) = log(1 - exp(-λΔt)) + log softmax(u_1:)_k``."""
@@ -74,11 +97,7 @@ class MlpPolicy:
     def __init__(self, bundle: Bundle) -> None:
         self.manifest: Manifest = bundle.manifest
         check_tensors(self.manifest, bundle.tensors)
-        self._layers: list[tuple[np.ndarray, np.ndarray | None, Activation]] = []
-        for layer in self.manifest.network.layers:
-            w = np.ascontiguousarray(bundle.tensors[layer.weight], dtype=np.float32)
-            b = None if layer.bias is None else np.ascontiguousarray(bundle.tensors[layer.bias], dtype=np.float32)
-            self._layers.append((w.T.copy(), b, ACTIVATION_FNS[layer.activation]))
+        self._layers = _load_layers(self.manifest.network.layers, bundle.tensors)
         obs = self.manifest.obs
         self.history_len = obs.history_len
         self.frame_dim = obs.frame_dim
@@ -94,14 +113,10 @@ class MlpPolicy:
         self._clip = obs.norm_clip
         self._head, self._hazard_step = self.manifest.network.head, self.manifest.network.hazard_step
         est = self.manifest.estimator
-        self._est_layers: list[tuple[np.ndarray, np.ndarray | None, Activation]] = []
+        self._est_layers = _load_layers(est.layers, bundle.tensors) if est is not None else []
         self._est_mean: np.ndarray | None = None
         self._est_scale: np.ndarray | None = None
         if est is not None:
-            for lay in est.layers:
-                w = np.ascontiguousarray(bundle.tensors[lay.weight], dtype=np.float32)
-                b = None if lay.bias is None else np.ascontiguousarray(bundle.tensors[lay.bias], dtype=np.float32)
-                self._est_layers.append((w.T.copy(), b, ACTIVATION_FNS[lay.activation]))
             if EST_NORM_MEAN in bundle.tensors:
                 self._est_mean = np.asarray(bundle.tensors[EST_NORM_MEAN], dtype=np.float64)
                 self._est_scale = np.sqrt(np.asarray(bundle.tensors[EST_NORM_VAR], dtype=np.float64) + est.norm_eps)
@@ -136,12 +151,7 @@ class MlpPolicy:
     def logits(self, history: np.ndarray) -> np.ndarray:
         """Logits ``[n_actions]`` for one history ``[H, D]``, or ``[B, n_actions]`` for a batch ``[B, H, D]``."""
         h, single = self._batch(history)
-        x = self.normalize(h).reshape(h.shape[0], -1)
-        for w_t, b, act in self._layers:
-            x = x @ w_t
-            if b is not None:
-                x = x + b
-            x = act(x)
+        x = _forward(self._layers, self.normalize(h).reshape(h.shape[0], -1))
         if self._head == "hazard":
             x = hazard_logits(x, self._hazard_step)
         return x[0] if single else x
@@ -157,13 +167,7 @@ class MlpPolicy:
             raise ValueError(f"estimator expects history [{est.history_len}, {est.frame_dim}], got {h.shape}")
         if self._est_mean is not None and self._est_scale is not None:
             h = np.clip((h - self._est_mean) / self._est_scale, -est.norm_clip, est.norm_clip)
-        x = h.astype(np.float32).reshape(1, -1)
-        for w_t, b, act in self._est_layers:
-            x = x @ w_t
-            if b is not None:
-                x = x + b
-            x = act(x)
-        z = x[0].astype(np.float64)
+        z = _forward(self._est_layers, h.astype(np.float32).reshape(1, -1))[0].astype(np.float64)
         e = np.exp(z - z.max())
         return e / e.sum()
 
