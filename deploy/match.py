@@ -228,17 +228,16 @@ def check_layouts(verified: dict[str, Bundle], cfg: RunConfig) -> None:
     specs = policy_specs(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, estimator="")))
     k = cfg.env.pitch.num_regions
     for robot, role in (("g1", "initiator"), ("go2", "responder")):
-        obs = verified[robot].manifest.obs
-        want = specs[role].obs_shape
-        if role == "responder" and verified[robot].manifest.estimator is not None:
-            obs = dataclasses.replace(obs, frame_dim=obs.frame_dim - k, fields=obs.fields[:-k], low=obs.low[:-k],
-                                      high=obs.high[:-k])         # the runner appends ŷ itself
-        elif role == "responder" and (obs.history_len, obs.frame_dim) == (want[0], want[1] + k):
-            raise BundleError(f"{robot}'s bundle reads the intent estimator's ŷ ({obs.history_len}x{obs.frame_dim}); "
-                              f"the robot side does not run the estimator yet, so this world sends "
-                              f"{want[0]}x{want[1]}: export it with its run's estimator")
-        if (obs.history_len, obs.frame_dim) != want:
-            raise BundleError(f"{robot}'s bundle reads {obs.history_len}x{obs.frame_dim} observation histories; "
+        manifest = verified[robot].manifest
+        obs, want = manifest.obs, specs[role].obs_shape
+        # the width the robot sends: a bundle's estimator adds ŷ in the runner
+        sent = obs.frame_dim - (manifest.estimator.num_sides if manifest.estimator is not None else 0)
+        if role == "responder" and manifest.estimator is None and (obs.history_len, sent) == (want[0], want[1] + k):
+            raise BundleError(f"{robot}'s bundle reads the intent estimator's ŷ ({obs.history_len}x{obs.frame_dim}) "
+                              f"but carries no estimator, so this world sends {want[0]}x{want[1]}: export it with "
+                              f"its run's estimator")
+        if (obs.history_len, sent) != want:
+            raise BundleError(f"{robot}'s bundle reads {obs.history_len}x{sent} observation histories; "
                               f"this world sends {want[0]}x{want[1]} (re-export it from a pool trained on this env)")
 
 

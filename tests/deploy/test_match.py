@@ -98,4 +98,4 @@ def test_bundles_reading_another_frame_width_are_refused_before_the_match():
         check_layouts({"g1": fake("initiator"), "go2": fake("responder", cfg.env.pitch.num_regions)}, trained)
     check_layouts({"g1": fake("initiator"), "go2": fake("responder")}, trained)
     k = cfg.env.pitch.num_regions              # ... and one whose bundle carries the estimator: the runner adds ŷ
-    check_layouts({"g1": fake("initiator"), "go2": fake("responder", k, estimator=object())}, trained)
+    check_layouts({"g1": fake("initiator"), "go2": fake("responder", k, estimator=SimpleNamespace(num_sides=k))}, trained)
