@@ -125,7 +125,22 @@ class CollectRequest:
     seed: int
     live: PolicyRef
     opponents: Mixture
-    explore_std: float = 0.0                # std of the live policy's per-episode logit offsets
+    explore_std: float = 0.0                # std of the live policies' per-episode logit offsets
+    opponent_learns: bool = False
+    """Self-play: ``opponents`` is the other role's live learner policy (one learned entry), and its steps
+    come back too; the payload is then ``{role: TrajectoryBatch}`` for both roles (see :class:`RolePart`)."""
+
+
+@dataclass(frozen=True)
+class RolePart:
+    """One role's batch out of a stored self-play payload (``{role: TrajectoryBatch}``); like
+    :class:`actors.workers.Stored`, :meth:`get` fetches it where it is needed (on the learner)."""
+
+    stored: Stored
+    role: str
+
+    def get(self) -> TrajectoryBatch:
+        return self.stored.get()[self.role]
 
 
 @dataclass(frozen=True)
@@ -220,10 +235,10 @@ class _Slot:
         self.can_act: dict[str, bool] = {}
         self.policies: dict[str, tuple[PolicyRef, GamePolicy]] = {}
         self.rng = np.random.default_rng(0)
-        self.steps: list[tuple] = []
+        self.steps: dict[str, list[tuple]] = {}
         self.resp_actions: list[int] = []
         self.resp_acting: list[bool] = []
-        self.offsets: np.ndarray | None = None
+        self.offsets: dict[str, np.ndarray | None] = {}
 
 
 class RolloutWorker:
@@ -292,7 +307,7 @@ class RolloutWorker:
             slot.policies[role] = (ref, pol)
         slot.obs, infos = slot.env.reset(seed=s)
         slot.can_act = {r: bool(infos[r]["can_act"]) for r in ROLES}
-        slot.steps, slot.resp_actions, slot.resp_acting = [], [], []
+        slot.steps, slot.resp_actions, slot.resp_acting = {}, [], []
 
     def _stats(self, slot: _Slot) -> EpisodeStats:
         res = slot.env.result()
@@ -302,44 +317,50 @@ class RolloutWorker:
                             res.t_contact, self.cfg.timing.decision_hz, self.cfg.wait_action == "keep")
 
     # ------------------------------------------------------------------ training rollouts
-    def collect(self, req: CollectRequest) -> tuple[CollectStats, TrajectoryBatch]:
-        """Run ``req.episodes`` whole episodes with ``req.role`` learning; return (stats, batch)."""
+    def collect(self, req: CollectRequest) -> tuple[CollectStats, TrajectoryBatch | dict[str, TrajectoryBatch]]:
+        """Run ``req.episodes`` whole episodes with ``req.role`` learning (and, with ``req.opponent_learns``,
+        the other role's live policy learning too); return (stats, batch or ``{role: batch}``)."""
         if req.episodes < 1:
             raise ValueError("CollectRequest.episodes must be >= 1")
         if req.live.role != req.role or req.opponents.role != other(req.role):
             raise ValueError("CollectRequest: live must be the learning role's policy, opponents the other's")
         t0 = time.perf_counter()
         role, opp_role = req.role, other(req.role)
-        live = self._learned(req.live)
+        lives = {role: self._learned(req.live)}
+        if req.opponent_learns:
+            opp = req.opponents.entries[0][1]
+            if len(req.opponents.entries) != 1 or opp.scripted:
+                raise ValueError("CollectRequest: a learning opponent is one learned policy, not a mixture")
+            lives[opp_role] = self._learned(opp)
         mixtures = {role: Mixture.of(req.live), opp_role: req.opponents}
         started = 0
         active: list[_Slot] = []
-        done: list[tuple[int, list[tuple], EpisodeStats]] = []
-
-        n_act = self.specs[role].n_actions
+        done: list[tuple[int, dict[str, list[tuple]], EpisodeStats]] = []
 
         def start(slot: _Slot) -> None:
             nonlocal started
             self._begin(slot, started, req.seed, mixtures)
-            slot.offsets = slot.rng.normal(0.0, req.explore_std, n_act) if req.explore_std > 0 else None
+            slot.offsets = {r: slot.rng.normal(0.0, req.explore_std, self.specs[r].n_actions)
+                            if req.explore_std > 0 else None for r in lives}
+            slot.steps = {r: [] for r in lives}
             started += 1
             active.append(slot)
 
         for env in self.envs[: min(len(self.envs), req.episodes)]:
             start(_Slot(env))
         while active:
-            offsets = None if req.explore_std == 0 else np.stack([s.offsets for s in active])
-            a_live, logp, val = live.act(np.stack([s.obs[role] for s in active]), [s.rng for s in active], offsets)
+            acted = {r: self._act_live(pol, r, active) for r, pol in lives.items()}
             for i, slot in enumerate(active):
-                a_opp, _, _ = slot.policies[opp_role][1].act(slot.obs[opp_role][None], slot.rng)
-                actions = {role: int(a_live[i]), opp_role: int(a_opp[0])}
+                actions = {r: int(acted[r][0][i]) for r in lives}
+                if not req.opponent_learns:
+                    actions[opp_role] = int(slot.policies[opp_role][1].act(slot.obs[opp_role][None], slot.rng)[0][0])
                 slot.resp_actions.append(actions["responder"])
                 slot.resp_acting.append(slot.can_act["responder"])
-                acted = slot.can_act[role]
                 next_obs, rew, term, trunc, infos = slot.env.step(actions)
-                slot.steps.append((slot.obs[role], actions[role], logp[i], val[i], rew[role],
-                                   term[role] or trunc[role], trunc[role], next_obs[role], acted,
-                                   slot.offsets))
+                for r in lives:
+                    slot.steps[r].append((slot.obs[r], actions[r], acted[r][1][i], acted[r][2][i], rew[r],
+                                          term[r] or trunc[r], trunc[r], next_obs[r], slot.can_act[r],
+                                          slot.offsets[r]))
                 slot.obs = next_obs
                 slot.can_act = {r: bool(infos[r]["can_act"]) for r in ROLES}
             for slot in [s for s in active if not s.env.agents]:
@@ -348,10 +369,17 @@ class RolloutWorker:
                 if started < req.episodes:
                     start(slot)
         done.sort(key=lambda d: d[0])
-        batch = self._to_batch([d[1] for d in done], live)
-        head = CollectStats(role=role, episodes=tuple(d[2] for d in done), steps=len(batch), worker=self.index,
-                            wall_s=time.perf_counter() - t0)
-        return head, batch
+        batches = {r: self._to_batch([d[1][r] for d in done], pol) for r, pol in lives.items()}
+        head = CollectStats(role=role, episodes=tuple(d[2] for d in done), steps=len(batches[role]),
+                            worker=self.index, wall_s=time.perf_counter() - t0)
+        return head, batches if req.opponent_learns else batches[role]
+
+    @staticmethod
+    def _act_live(live: TorchPolicy, role: str, active: list[_Slot]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One batched forward pass of a live policy over the active slots (each samples from its own stream)."""
+        offsets = [s.offsets[role] for s in active]
+        return live.act(np.stack([s.obs[role] for s in active]), [s.rng for s in active],
+                        None if offsets[0] is None else np.stack(offsets))
 
     @staticmethod
     def _to_batch(segments: list[list[tuple]], live: TorchPolicy) -> TrajectoryBatch:
@@ -406,4 +434,4 @@ class RolloutWorker:
 
 
 __all__ = ["KEEPER_CLASSES", "ROLES", "CollectRequest", "CollectStats", "EpisodeStats", "EvalRequest",
-           "EvalResult", "Mixture", "PolicyRef", "RolloutWorker", "episode_seed", "keeper_class", "other"]
+           "EvalResult", "Mixture", "PolicyRef", "RolePart", "RolloutWorker", "episode_seed", "keeper_class", "other"]

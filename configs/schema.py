@@ -284,6 +284,9 @@ class LeagueConfig:
     checkpoint_every: int = _f(1, "write a checkpoint every N iterations")
     episodes_per_iter: int = _f(16, "training episodes per role per iteration, split over the workers "
                                 "(each worker streams its share as one chunk of whole episodes)")
+    self_play_episodes: int = _f(0, "episodes per iteration of the live learners against each other (zero-sum "
+                                    "self-play), split over the workers; both learners train on each, beside "
+                                    "their episodes_per_iter against the meta-strategy")
     keep_checkpoints: int = _f(3, "complete checkpoints kept in checkpoints/")
     # --- payoff uncertainty, physical traces, exploitability (issue 10)
     max_cell_halfwidth: float = _f(0.2, "a payoff cell whose Jeffreys 95 % interval is wider than this "
@@ -294,6 +297,9 @@ class LeagueConfig:
                                  "each iteration, for the physical-trace metrics (0: none)")
     exploit_iterations: int = _f(8, "PPO iterations of each fresh best response when the run measures the "
                                     "exploitability of its first and last meta-strategy (0: not measured)")
+    exploit_init: str = _f("fresh", "where each best response starts: fresh (a new network) or latest (the "
+                                    "pool's newest member of its role, then trained against the frozen "
+                                    "meta-strategy: a tighter lower bound for the same budget)")
     exploit_episodes: int = _f(48, "evaluation episodes of each best response against the frozen "
                                    "meta-strategy (and of the meta-strategy against itself)")
 
@@ -305,12 +311,14 @@ class LeagueConfig:
         check(self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1")
         check(self.record_eval >= 0, "record_eval", "must be >= 0")
         check(self.episodes_per_iter >= 1, "episodes_per_iter", "must be >= 1")
+        check(self.self_play_episodes >= 0, "self_play_episodes", "must be >= 0")
         check(self.keep_checkpoints >= 1, "keep_checkpoints", "must be >= 1")
         check(0 < self.max_cell_halfwidth <= 1, "max_cell_halfwidth", "must be in (0, 1]")
         check(self.max_cell_episodes >= self.eval_episodes, "max_cell_episodes", "must be >= eval_episodes")
         check(self.trace_episodes >= 0, "trace_episodes", "must be >= 0")
         check(self.exploit_iterations >= 0, "exploit_iterations", "must be >= 0")
         check(self.exploit_episodes >= 1, "exploit_episodes", "must be >= 1")
+        check(self.exploit_init in ("fresh", "latest"), "exploit_init", "must be 'fresh' or 'latest'")
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from actors.rollout import (
     EvalResult,
     Mixture,
     PolicyRef,
+    RolePart,
     other,
 )
 from actors.scoring import OUTCOMES
@@ -133,44 +134,68 @@ def learner_policy(role: str, handle: LearnerHandle, name: str) -> PolicyRef:
     return PolicyRef(role, -1, int(handle.call("version")), handle.call("weights"), learner=name)
 
 
+def _shares(episodes: int, workers: int) -> list[int]:
+    return [episodes // workers + (1 if i < episodes % workers else 0) for i in range(workers)]
+
+
 def train_iteration(group: WorkerGroup, learners: Mapping[str, LearnerHandle], opponents: Mapping[str, Mixture],
                     episodes: int, seed: Sequence[int], progress: Any = None,
-                    names: Mapping[str, str] | None = None, explore_std: float = 0.0
+                    names: Mapping[str, str] | None = None, explore_std: float = 0.0, self_play: int = 0
                     ) -> tuple[dict[str, RoleResult], float]:
     """One learner iteration of every role in ``learners``: collect ``episodes`` whole episodes against the
-    role's ``opponents`` (split over the workers, one request per worker and role), then one PPO update per
-    role on its batches (the updates run at the same time when the learners are actors). ``seed`` parts and
-    the role and worker index seed each request; ``names`` name the learners for the workers' caches
-    (default ``live``); ``explore_std`` is the std of the live policies' per-episode logit offsets. Returns
-    per-role results and the collection seconds."""
+    role's ``opponents`` (split over the workers, one request per worker and role) and ``self_play``
+    episodes of the live learners against each other (both roles learn from each of those), then one PPO
+    update per role on its batches (the updates run at the same time when the learners are actors).
+    ``seed`` parts and the role and worker index seed each request; ``names`` name the learners for the
+    workers' caches (default ``live``); ``explore_std`` is the std of the live policies' per-episode logit
+    offsets. Returns per-role results (a self-play head is in both roles' ``heads``: the same object) and
+    the collection seconds."""
     names = names or {}
     w = group.num_workers
-    shares = [episodes // w + (1 if i < episodes % w else 0) for i in range(w)]
+    if self_play and set(learners) != set(ROLES):
+        raise ValueError("self-play episodes need a learner for both roles")
+    lives = {role: learner_policy(role, learners[role], names.get(role, "live")) for role in ROLES if role in learners}
     reqs: list[CollectRequest] = []
     for r, role in enumerate(ROLES):
-        if role not in learners:
+        if role not in learners or episodes == 0:
             continue
-        live = learner_policy(role, learners[role], names.get(role, "live"))
-        for i, n in enumerate(shares):
+        for i, n in enumerate(_shares(episodes, w)):
             if n > 0:
-                reqs.append(CollectRequest(role=role, episodes=n, seed=derive_seed(*seed, r, i), live=live,
+                reqs.append(CollectRequest(role=role, episodes=n, seed=derive_seed(*seed, r, i), live=lives[role],
                                            opponents=opponents[role], explore_std=explore_std))
+    for i, n in enumerate(_shares(self_play, w)):
+        if n > 0:
+            reqs.append(CollectRequest(role=ROLES[0], episodes=n, seed=derive_seed(*seed, len(ROLES), i),
+                                       live=lives[ROLES[0]], opponents=Mixture.of(lives[ROLES[1]]),
+                                       explore_std=explore_std, opponent_learns=True))
     t0 = time.perf_counter()
     answers = group.map("collect", reqs, split=True, progress=progress)
     collect_s = time.perf_counter() - t0
     out = {role: RoleResult() for role in learners}
     payloads: dict[str, list] = {role: [] for role in learners}
     for req, ans in zip(reqs, answers, strict=True):
+        roles = ROLES if req.opponent_learns else (req.role,)
         if isinstance(ans, Lost):
-            out[req.role].lost += req.episodes
+            for role in roles:
+                out[role].lost += req.episodes
             continue
         head, payload = ans
-        out[req.role].heads.append(head)
-        payloads[req.role].append(payload)
+        for role in roles:
+            out[role].heads.append(head)
+            payloads[role].append(RolePart(payload, role) if req.opponent_learns else payload)
     pending = {role: learners[role].submit("update", payloads[role]) for role in learners if payloads[role]}
     for role, p in pending.items():
         out[role].metrics = learners[role].result(p)
     return out, collect_s
+
+
+def unique_heads(results: Mapping[str, RoleResult]) -> list[CollectStats]:
+    """Every collect answer of an iteration once (a self-play answer is in both roles' results)."""
+    seen: dict[int, CollectStats] = {}
+    for res in results.values():
+        for h in res.heads:
+            seen.setdefault(id(h), h)
+    return list(seen.values())
 
 
 class LeagueTrainer:
@@ -192,14 +217,18 @@ class LeagueTrainer:
         t0 = time.perf_counter()
         opponents = {role: self.policies.mixture(other(role), getattr(meta_strategy, other(role))) for role in ROLES}
         explore = scheduled_exploration(self.cfg.learner, iteration - 1, self.cfg.league.iterations)
-        results, collect_s = train_iteration(self.group, self.learners, opponents, self.cfg.league.episodes_per_iter,
-                                             (self.cfg.seed, 2, iteration), self.progress, explore_std=explore)
+        league = self.cfg.league
+        results, collect_s = train_iteration(self.group, self.learners, opponents, league.episodes_per_iter,
+                                             (self.cfg.seed, 2, iteration), self.progress, explore_std=explore,
+                                             self_play=league.self_play_episodes)
         rep = IterationReport(collect_s=collect_s, update_s=time.perf_counter() - t0 - collect_s)
         rep.learner = {role: res.metrics for role, res in results.items() if res.metrics}
-        rep.lost_episodes = sum(res.lost for res in results.values())
-        eps = [e for res in results.values() for h in res.heads for e in h.episodes]
+        heads = unique_heads(results)
+        eps = [e for h in heads for e in h.episodes]
+        planned = league.episodes_per_iter * len(ROLES) + league.self_play_episodes
+        rep.lost_episodes = planned - len(eps)          # a lost self-play request counts once, not per role
         rep.episodes = len(eps)
-        rep.env_steps = sum(h.sim_steps for res in results.values() for h in res.heads)
+        rep.env_steps = sum(h.sim_steps for h in heads)
         if eps:
             rep.live_save_rate = float(np.mean([e.saved for e in eps]))
         init_eps = [e for h in results["initiator"].heads for e in h.episodes]

@@ -116,3 +116,33 @@ def test_reactive_shooter_revises_away_from_an_early_dive():
     firsts = [rec[0].shooter_target for rec in res.recordings]
     assert finals == [centers[1]] * 4, (firsts, finals)
     assert centers[0] in firsts                     # at least one episode drew the keeper's side and revised
+
+
+def test_self_play_returns_both_roles_batches_of_the_same_episodes():
+    """With ``opponent_learns`` the responder's steps come back too; the episodes are those of a plain
+    request whose opponent is the same responder policy (each slot draws from its own stream in the same
+    order), and the responder's batch holds its actions and acting masks."""
+    cfg = _cfg()
+    worker = RolloutWorker(cfg.env, cfg.learner, num_envs=2)
+    live = _policy(worker, "initiator", 1)
+    plain_head, plain = worker.collect(_request(worker, episodes=4))
+    head, batches = worker.collect(CollectRequest("initiator", 4, seed=7, live=live, opponent_learns=True,
+                                                  opponents=Mixture.of(_policy(worker, "responder", 2))))
+    assert set(batches) == {"initiator", "responder"}
+    np.testing.assert_array_equal(batches["initiator"].actions, plain.actions)
+    np.testing.assert_array_equal(batches["initiator"].obs, plain.obs)
+    assert [e.outcome for e in head.episodes] == [e.outcome for e in plain_head.episodes]
+    resp = batches["responder"]
+    assert len(resp) == len(batches["initiator"]) and resp.segment_ends.sum() == 4
+    np.testing.assert_array_equal(resp.actions, [a for e in head.episodes for a in e.responder_actions])
+    np.testing.assert_array_equal(resp.mask, [a for e in head.episodes for a in e.responder_acting])
+    assert resp.obs.shape[1:] == worker.specs["responder"].obs_shape
+
+
+def test_a_learning_opponent_must_be_one_learned_policy():
+    cfg = _cfg()
+    worker = RolloutWorker(cfg.env, cfg.learner, num_envs=1)
+    two = Mixture(((0.5, _policy(worker, "responder", 2)), (0.5, _policy(worker, "responder", 3, learner=""))))
+    with pytest.raises(ValueError, match="one learned policy"):
+        worker.collect(CollectRequest("initiator", 1, seed=7, live=_policy(worker, "initiator", 1),
+                                      opponents=two, opponent_learns=True))

@@ -54,3 +54,34 @@ def test_a_role_whose_requests_are_all_lost_is_not_updated():
     learners = {"initiator": _Learner(), "responder": _Learner()}
     out, _ = train_iteration(group, learners, {"initiator": None, "responder": None}, episodes=4, seed=(0, 2, 1))
     assert out["initiator"].lost == 4 and learners["initiator"].updates == [] and not out["initiator"].metrics
+
+
+def test_self_play_episodes_train_both_learners_from_one_answer():
+    """A self-play request (both live learners) is one answer whose payload each learner takes its own part
+    of; losing it loses its episodes for both roles."""
+    from actors.rollout import RolePart
+    from actors.workers import Stored
+
+    group = _Group(lose={5})                          # initiator w0, w1, responder w0, w1, self-play w0, w1
+    learners = {"initiator": _Learner(), "responder": _Learner()}
+    for role in learners:
+        learners[role].call = lambda name, role=role: {"version": 3, "weights": Stored(value=role)}[name]
+    out, _ = train_iteration(group, learners, {"initiator": None, "responder": None}, episodes=2, seed=(0, 2, 1),
+                             self_play=5)
+    sp = group.requests[4:]
+    assert [r.episodes for r in sp] == [3, 2] and all(r.opponent_learns for r in sp)
+    assert [r.live.role for r in sp] == ["initiator"] * 2 and sp[0].opponents.entries[0][1].role == "responder"
+    assert len({r.seed for r in group.requests}) == 6                     # every request its own stream
+    ups = {role: learners[role].updates[0] for role in learners}
+    assert ups["initiator"][:2] == ["payload-0", "payload-1"] and ups["responder"][:2] == ["payload-2", "payload-3"]
+    parts = {role: [(p.role, p.stored) for p in ups[role] if isinstance(p, RolePart)] for role in learners}
+    assert parts == {"initiator": [("initiator", "payload-4")], "responder": [("responder", "payload-4")]}
+    assert out["responder"].lost == 2 and out["initiator"].lost == 2       # the lost self-play answer, both
+    assert out["initiator"].heads[-1] is out["responder"].heads[-1]       # the same answer, in both
+
+
+def test_a_role_part_fetches_its_roles_batch():
+    from actors.rollout import RolePart
+    from actors.workers import Stored
+
+    assert RolePart(Stored(value={"initiator": 1, "responder": 2}), "responder").get() == 2
