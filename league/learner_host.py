@@ -44,9 +44,14 @@ class LearnerHost:
         self._stored: tuple[int, Stored] | None = None
 
     def update(self, batches: list[Stored]) -> dict[str, float]:
-        """One PPO update on the concatenated batches (fetched here, wherever they were produced)."""
+        """One PPO update on the concatenated batches (fetched here, wherever they were produced; a
+        :class:`actors.rollout.RolePart` fetches this role's batch out of a self-play payload)."""
         parts: list[TrajectoryBatch] = [b.get() for b in batches]
         return self.learner.update(TrajectoryBatch.concatenate(parts))
+
+    def start_from(self, weights: Weights) -> None:
+        """Warm-start from a pool member's weights (:meth:`learners.ppo.PPOLearner.start_from`)."""
+        self.learner.start_from(weights)
 
     def weights(self) -> Stored:
         """The current weights as workers receive them, put in the object store once per version."""

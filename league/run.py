@@ -12,8 +12,8 @@ paths drive the same classes. The loop, top to bottom:
    payoff cells, re-play the wide ones), solve the meta-game; play ``league.trace_episodes`` episodes of
    the newest initiator against the newest responder for the physical-trace metrics; log a metrics line,
    a progress line, and write a checkpoint;
-5. measure the exploitability of the first and the last meta-strategy with fresh RL best responses
-   (:mod:`league.exploit`, ``league.exploit_iterations``);
+5. measure the exploitability of the first and the last meta-strategy with RL best responses
+   (:mod:`league.exploit`, ``league.exploit_iterations``, starting as ``league.exploit_init`` says);
 6. write ``summary.json`` and the figures (training dynamics, payoff matrix with intervals).
 
 Run directory: ``config.yaml``, ``metrics.jsonl``, ``summary.json``, ``pool/``, ``checkpoints/``,
@@ -341,7 +341,8 @@ def measure_exploitability(lg: League, log: Any) -> dict[str, Any] | None:
         return None
     sizes = {role: lg.pool.size(role) for role in ROLES}
     first = MetaStrategy(**{role: np.eye(sizes[role])[0] for role in ROLES})
-    out: dict[str, Any] = {"iterations": cfg.league.exploit_iterations, "episodes": cfg.league.exploit_episodes}
+    out: dict[str, Any] = {"iterations": cfg.league.exploit_iterations, "episodes": cfg.league.exploit_episodes,
+                           "init": cfg.league.exploit_init}
     for name, meta in (("first", first), ("last", lg.loop.meta_strategy)):
         log(f"exploitability of the {name} meta-strategy")
         out[name] = exploitability(cfg, policy_specs(cfg), lg.trainer.policies, meta, lg.group, lg.evaluator,

@@ -246,6 +246,17 @@ class PPOLearner(Learner):
             tensors.update({_VALUE_PREFIX + k: v for k, v in self.returns.state_dict().items()})
         return Weights(version=self.version, tensors=tensors)
 
+    def start_from(self, weights: Weights) -> None:
+        """Start from a trained policy's weights (network and the statistics it carries); the optimizer,
+        the schedules and the version counter stay those of this fresh learner (a warm-started best response)."""
+        norm = weights_to_model(self.model, weights)
+        if self.cfg.normalize_obs and norm is not None:
+            self.normalizer.load_state_dict(norm.state_dict())
+        returns = _normalizer(weights, _VALUE_PREFIX)
+        if self.cfg.value_norm and returns is not None:
+            self.returns.load_state_dict(returns.state_dict())
+        self.version += 1
+
     def state_dict(self) -> dict[str, Any]:
         return {
             "spec": self.spec.to_json(),

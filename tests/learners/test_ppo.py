@@ -336,3 +336,20 @@ def test_learner_runs_on_the_configured_device():
     assert next(learner.model.parameters()).device.type == "cpu"
     train(learner, 1, seed=0)
     assert all(v.device.type == "cpu" for v in learner.state_dict()["model"].values())
+
+
+def test_a_learner_started_from_trained_weights_acts_as_they_do_and_keeps_its_own_optimizer():
+    """start_from (a warm-started best response): the new learner's policy is the trained one (network and
+    observation / return statistics), its version moves on so workers refetch, and its optimizer and
+    schedules are fresh."""
+    cfg = dataclasses.replace(CFG, value_norm=True)
+    trained = PPOLearner(SPEC, cfg, total_updates=10, seed=0)
+    train(trained, 5, seed=0)
+    fresh = PPOLearner(SPEC, cfg, total_updates=10, seed=7)
+    fresh.start_from(trained.weights())
+    obs = (np.random.default_rng(2).normal(size=(32, *SPEC.obs_shape)) * 3.0 + 5.0).astype(np.float32)
+    np.testing.assert_allclose(TorchPolicy(SPEC, fresh.weights()).probs(obs),
+                               TorchPolicy(SPEC, trained.weights()).probs(obs), atol=1e-6)
+    np.testing.assert_allclose(TorchPolicy(SPEC, fresh.weights()).value(obs),
+                               TorchPolicy(SPEC, trained.weights()).value(obs), atol=1e-5)
+    assert fresh.version == 1 and fresh.num_updates == 0 and not fresh.optimizer.state
