@@ -15,7 +15,8 @@ layer trains on what this returns and imports no simulator)::
 
     data = collect_estimator_data(run_cfg, seed=run_cfg.seed)           # progress lines on stderr
     model = train_estimator(data.histories, data.labels, run_cfg.learner,
-                            num_sides=run_cfg.env.pitch.num_regions, seed=run_cfg.seed, groups=data.groups)
+                            num_sides=run_cfg.env.pitch.num_regions, seed=run_cfg.seed, groups=data.groups,
+                            crossings=data.crossings)
 
 Episode ``e`` is seeded from ``(seed, e)`` alone, so a collection is reproducible.
 """
@@ -49,7 +50,8 @@ def _episode_seeds(seed: int, index: int) -> tuple[int, int]:
 
 def collect_estimator_data(run_cfg: RunConfig, seed: int, episodes: int | None = None, *,
                            env: PenaltyEnv | None = None, progress: Progress | None = _stderr) -> EstimatorData:
-    """Run nominal initiator episodes and return (history, realized side, episode id) samples.
+    """Run nominal initiator episodes and return (history, realized side, episode id, the ball's lateral
+    goal-plane crossing point) samples.
 
     Args:
         run_cfg: the run config (``env`` builds the game; ``learner.estimator_episodes``,
@@ -74,6 +76,7 @@ def collect_estimator_data(run_cfg: RunConfig, seed: int, episodes: int | None =
     histories: list[np.ndarray] = []
     labels: list[int] = []
     groups: list[int] = []
+    crossings: list[float] = []
     dropped: Counter[str] = Counter()
     sides: Counter[int] = Counter()
     t0 = last = time.perf_counter()
@@ -111,6 +114,7 @@ def collect_estimator_data(run_cfg: RunConfig, seed: int, episodes: int | None =
                 histories.extend(ep_hist[i] for i in keep)
                 labels.extend([res.side] * len(keep))
                 groups.extend([e] * len(keep))
+                crossings.extend([res.crossing_y] * len(keep))
                 sides[res.side] += len(keep)
         now = time.perf_counter()
         if progress is not None and now - last >= run_cfg.logging.progress_every_s and e + 1 < n:
@@ -122,7 +126,8 @@ def collect_estimator_data(run_cfg: RunConfig, seed: int, episodes: int | None =
         outcomes = ", ".join(f"{why}: {c}" for why, c in sorted(dropped.items()))
         raise ValueError(f"no usable estimator samples from {n} episodes ({outcomes}); the shooter skill "
                          f"'{run_cfg.env.skills.shooter}' must kick the ball into an aim region")
-    return EstimatorData(np.stack(histories), np.array(labels, dtype=np.int64), np.array(groups, dtype=np.int64))
+    return EstimatorData(np.stack(histories), np.array(labels, dtype=np.int64), np.array(groups, dtype=np.int64),
+                         np.array(crossings, dtype=np.float64))
 
 
 __all__ = ["collect_estimator_data"]

@@ -65,7 +65,8 @@ class MatchRecord:
     ``aim_changes``: env times of the initiator's effective aim changes (decisions after the first where the
     command its body accepted changed); ``ball_path``: the ball's (x, y) at every decision from the last one
     before contact on, then its goal-plane crossing when the ball did cross (a goal or a miss; a save's crossing
-    is the pre-block flight's, where the ball never went)."""
+    is the pre-block flight's, where the ball never went); ``lateral_reads``: ``(lead_s, predicted crossing
+    y)`` of the job's estimator's lateral head at every decision before contact (empty without the head)."""
 
     protocol: str
     index: int
@@ -93,6 +94,7 @@ class MatchRecord:
     keeper_y_end: float = math.nan
     aim_changes: tuple[float, ...] = ()
     ball_path: tuple[tuple[float, float], ...] = ()
+    lateral_reads: tuple[tuple[float, float], ...] = ()
 
     @property
     def committed_before_contact(self) -> bool:
@@ -159,9 +161,13 @@ class MatchWorker:
         responder.begin(decoy_side=int(np.random.default_rng([job.seed, 2]).integers(self.k)))
         obs, _ = env.reset(seed=job.seed)
         hist: list[np.ndarray] = []
+        lateral = self.models[job.estimator] if self.models[job.estimator].has_lateral else None
+        lat: list[float] = []
         while env.agents:
             if job.keep_histories:
                 hist.append(np.array(obs["responder"][:, :RESP_FRAME_BASE_DIM], np.float32))
+            if lateral is not None and not math.isfinite(env.state.t_contact):
+                lat.append(float(lateral.predict_lateral(obs["responder"][None, :, :RESP_FRAME_BASE_DIM])[0]))
             aim = int(initiator.act(obs["initiator"][None], np.random.default_rng(0))[0][0])
             keeper = responder.decide(obs["responder"][-1], float(env.data.time))
             obs, *_ = env.step_commands(ShooterCommand(self.centers[aim]), keeper)
@@ -180,7 +186,9 @@ class MatchWorker:
                            int(res.switches), histories, responder.decoy_side,
                            float(env.data.qpos[env.scene.go2.qpos_adr[1]]), _aim_changes(env.state.log),
                            _ball_path(env.state.log, res.t_contact, env.cfg.pitch.goal_distance,
-                                      res.crossing_y if res.outcome in ("goal", "miss") else math.nan))
+                                      res.crossing_y if res.outcome in ("goal", "miss") else math.nan),
+                           tuple((float(res.t_contact - rec.t), y) for rec, y in zip(env.state.log, lat, strict=False)
+                                 if math.isfinite(res.t_contact) and rec.t < res.t_contact))
 
     def _contact_time(self, env: PenaltyEnv, seed: int, region: int) -> float:
         """First-contact time of the nominal episode of ``seed`` aiming at ``region`` (keeper deferring)."""
@@ -210,7 +218,8 @@ def _ball_path(log, t_contact: float, goal_x: float, crossing_y: float) -> tuple
 
 def dagger_data(records: list[MatchRecord], k: int):
     """Aggregate the kept histories of ``records`` that end in an aim region into estimator training data
-    (labels: the realised final side; groups: one per record), or None with fewer than two such records."""
+    (labels: the realised final side; groups: one per record; crossings: the ball's lateral goal-plane crossing
+    point), or None with fewer than two such records."""
     from learners.estimator import EstimatorData
 
     rows = [r for r in records if r.histories is not None and len(r.histories) and 0 <= r.side < k]
@@ -219,7 +228,8 @@ def dagger_data(records: list[MatchRecord], k: int):
     h = np.concatenate([r.histories for r in rows])
     y = np.concatenate([np.full(len(r.histories), r.side, np.int64) for r in rows])
     g = np.concatenate([np.full(len(r.histories), i, np.int64) for i, r in enumerate(rows)])
-    return EstimatorData(h, y, g)
+    c = np.concatenate([np.full(len(r.histories), r.crossing_y, np.float64) for r in rows])
+    return EstimatorData(h, y, g, c)
 
 
 __all__ = ["MatchJob", "MatchRecord", "MatchWorker", "dagger_data"]

@@ -7,7 +7,8 @@
 * ``cumulative_save.png`` — running save rate vs episode index per reactive-protocol responder (paper Fig. 5 (b));
 * ``terminal_position.png`` — keeper base's terminal y against the ball's crossing y (paper Fig. 5 (d));
 * ``state_recording.png`` — responder F: (a) ball paths by terminal event, (b) read-lock lead against
-  side-fixed lead (paper Fig. 8 (a), (b)).
+  side-fixed lead, (c) the estimator's lateral prediction error vs lead, where it has a lateral head (paper
+  Fig. 8 (a), (b), (d)).
 
 The DIC-Map figures of the β = 0.8 probe (capability vs lead and vs separation, ...) are written by
 :func:`analysis.dicmap_figures.write_figures` into ``figures/dicmap/``.
@@ -200,7 +201,9 @@ def _state(r: dict[str, Any], out: Path) -> Path | None:
         return None
     sr = f["state_recording"]
     plt = _plt()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    err = sr.get("prediction_error")
+    fig, axes = plt.subplots(1, 3 if err else 2, figsize=(16 if err else 11, 4))
+    a, b = axes[0], axes[1]
     for event, paths in sr["ball_paths"].items():
         for i, p in enumerate(paths):
             p = np.array(p, float)
@@ -224,6 +227,18 @@ def _state(r: dict[str, Any], out: Path) -> Path | None:
     b.set_ylabel("read-lock lead before contact (s)")
     b.set_title("(b) F: below the diagonal, the read\nlocks after the side is fixed", fontsize=10)
     b.legend(fontsize=7)
+    if err:
+        c = axes[2]
+        rows = [r for r in err["by_lead"] if r["n"]]
+        mid = [0.5 * (r["lead_lo_s"] + r["lead_hi_s"]) for r in rows]
+        c.errorbar(mid, [r["mean"] for r in rows], yerr=[r["sd"] for r in rows], fmt="o-", color="tab:purple",
+                   capsize=3, label=f"mean ± sd ({err['episodes']} episodes)")
+        c.invert_xaxis()
+        c.set_xlabel("lead before contact (s)")
+        c.set_ylabel("|predicted − realized crossing y| (m)")
+        c.set_title("(c) F: lateral prediction error", fontsize=10)
+        c.set_ylim(bottom=0)
+        c.legend(fontsize=7)
     return _save(fig, out / "state_recording.png")
 
 

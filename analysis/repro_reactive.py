@@ -8,7 +8,8 @@ Matches are any objects with the attributes of :class:`actors.matches.MatchRecor
 ``index``, ``outcome``, ``side`` (the true final side Y), ``read`` (the responder's committed region Ŷ, the
 estimator's argmax at commitment; -1: none), ``t_commit``, ``t_contact``, ``crossing_y``, ``keeper_y_end``,
 ``estimator_reads`` (``(lead_s, argmax ŷ, max ŷ)`` per decision before contact), ``aim_changes`` (env times
-of the initiator's effective aim changes) and ``ball_path``. Nothing here runs a simulation.
+of the initiator's effective aim changes), ``ball_path`` and ``lateral_reads`` (``(lead_s, predicted
+crossing y)`` per decision before contact, from the estimator's lateral head). Nothing here runs a simulation.
 
 Notation (paper Eq. 6): ``Q[y][ŷ] = P(Ŷ = ŷ | Y = y)`` (stored by true side, row ``y``), ``σ(ŷ, y)`` the save
 rate of the episodes with read ``ŷ`` and true side ``y``, and ``g_y = Σ_ŷ Q[y][ŷ] σ(ŷ, y)``. With empirical
@@ -124,12 +125,43 @@ def _mean_sd(v: Sequence[float]) -> dict[str, Any] | None:
     return {"mean": float(a.mean()), "sd": float(a.std(ddof=1)) if len(a) > 1 else 0.0, "n": int(len(a))}
 
 
+#: Lead bins (s before contact) of the lateral prediction error: [0, 0.1), [0.1, 0.2), ... [0.9, 1.0).
+LEAD_BIN_S, LEAD_BINS = 0.1, 10
+
+
+def lateral_prediction_error(matches: Sequence[Any]) -> dict[str, Any] | None:
+    """|predicted − realized| lateral crossing point (m) of the estimator's lateral head, over the episodes
+    with a crossing and lateral reads: per lead bin (:data:`LEAD_BINS` of :data:`LEAD_BIN_S`; mean, sd, n),
+    at the read-lock decision (:func:`read_lock_lead`), at the last decision before contact, and pooled over
+    every decision before contact. None when no episode has lateral reads."""
+    ep = [m for m in matches if math.isfinite(m.crossing_y) and getattr(m, "lateral_reads", ())]
+    if not ep:
+        return None
+    bins: list[list[float]] = [[] for _ in range(LEAD_BINS)]
+    at_lock, last, pooled = [], [], []
+    for m in ep:
+        errs = [(lead, abs(y - m.crossing_y)) for lead, y in m.lateral_reads]
+        pooled += [e for _, e in errs]
+        for lead, e in errs:
+            b = int(lead // LEAD_BIN_S)
+            if 0 <= b < LEAD_BINS:
+                bins[b].append(e)
+        last.append(min(errs)[1])                                    # the smallest lead: the last decision
+        lock = read_lock_lead(m)
+        if math.isfinite(lock):
+            at_lock.append(min(errs, key=lambda le: abs(le[0] - lock))[1])
+    return {"episodes": len(ep), "mean_abs_error_m": _mean_sd(pooled), "at_read_lock_m": _mean_sd(at_lock),
+            "last_before_contact_m": _mean_sd(last),
+            "by_lead": [{"lead_lo_s": round(b * LEAD_BIN_S, 3), "lead_hi_s": round((b + 1) * LEAD_BIN_S, 3),
+                         **(_mean_sd(v) or {"mean": None, "sd": None, "n": 0})} for b, v in enumerate(bins)]}
+
+
 def state_recording(matches: Sequence[Any]) -> dict[str, Any]:
     """Read-lock lead (:func:`read_lock_lead`), the responder's commit lead, and the side-fixed lead
     (:func:`side_fixed_lead`), per episode with a contact and as mean ± sd; the share of episodes whose
     read locks at or after the side is fixed (lock lead <= side-fixed lead); ball paths by terminal event (at most
-    :data:`PATHS_PER_EVENT` each). Lateral prediction error is not measured: the estimator is a side
-    classifier (``learners.estimator``) and predicts no crossing point."""
+    :data:`PATHS_PER_EVENT` each); the estimator's lateral prediction error (:func:`lateral_prediction_error`;
+    None, with the reason, for an estimator without a lateral head)."""
     ep = [m for m in matches if math.isfinite(m.t_contact)]
     lock = [read_lock_lead(m) for m in ep]
     fixed = [side_fixed_lead(m) for m in ep]
@@ -144,8 +176,15 @@ def state_recording(matches: Sequence[Any]) -> dict[str, Any]:
             "read_lock_lead_s": _mean_sd(lock), "side_fixed_lead_s": _mean_sd(fixed), "commit_lead_s": _mean_sd(commit),
             "locked_after_fixed": _cj(sum(a <= b for a, b in pairs), len(pairs)),
             "revised": _cj(sum(any(t < m.t_contact for t in m.aim_changes) for m in ep), len(ep)),
-            "ball_paths": paths, "prediction_error": None,
-            "prediction_error_why": "the estimator is a side classifier and predicts no crossing point"}
+            "ball_paths": paths, **_prediction_error(matches)}
+
+
+def _prediction_error(matches: Sequence[Any]) -> dict[str, Any]:
+    err = lateral_prediction_error(matches)
+    if err is None:
+        return {"prediction_error": None,
+                "prediction_error_why": "the estimator has no lateral head (it predicts no crossing point)"}
+    return {"prediction_error": err}
 
 
 def decoy_breakdown(matches: Sequence[Any], k: int) -> dict[str, Any] | None:

@@ -103,7 +103,6 @@ NOT_BUILT = (
     "`python -m league.evaluate RUN --responder latest --initiator nominal|reactive|feint` plays a league keeper "
     "under the same protocols, docs/RESULTS.md)",
     V2_NOT_RUN,
-    "the Policy-F lateral prediction error (our estimator is a side classifier and predicts no crossing point)",
 )
 
 
@@ -580,10 +579,28 @@ def _render_reactive(r: dict[str, Any], add) -> None:
     f = ex.get("F")
     if f is not None:
         add(_state_sentence(f["state_recording"]) + "\n")
-        add(f"Lateral prediction error: not measured ({f['state_recording']['prediction_error_why']}).\n")
+        add(_lateral_sentence(f["state_recording"]) + "\n")
     add("![cumulative save](figures/cumulative_save.png)\n")
     add("![terminal position](figures/terminal_position.png)\n")
     add("![state recording](figures/state_recording.png)\n")
+
+
+def _lateral_sentence(sr: dict[str, Any]) -> str:
+    """F's lateral prediction error (its DAgger estimator's lateral head) in one line, or why it is missing."""
+    err = sr.get("prediction_error")
+    if not err:
+        return f"Lateral prediction error: not measured ({sr.get('prediction_error_why', 'no lateral reads')})."
+    def m(v: dict[str, Any] | None) -> str:
+        return "—" if not v or v.get("mean") is None else f"{v['mean']:.3f} ± {v['sd']:.3f} m (n = {v['n']})"
+
+    by = {r["lead_lo_s"]: r for r in err["by_lead"] if r["n"]}
+    far = by.get(max(by)) if by else None
+    text = (f"Lateral prediction error of F's estimator (|predicted − realized goal-plane crossing y|, mean ± sd "
+            f"over {err['episodes']} episodes): {m(err['last_before_contact_m'])} at the last decision before "
+            f"contact, {m(err['at_read_lock_m'])} at the read lock")
+    if far is not None:
+        text += f", {m(far)} {far['lead_lo_s']:.1f}–{far['lead_hi_s']:.1f} s before contact"
+    return text + ". The paper shows this error in a figure panel and quotes no number; ours is panel (c) below."
 
 
 def _state_sentence(sr: dict[str, Any]) -> str:

@@ -160,7 +160,7 @@ def _estimator(cfg: RunConfig, b: Budget, path: str, out: Path, t0: float) -> di
     data = collect_estimator_data(cfg, cfg.seed, b.estimator_episodes, progress=lambda s: _status(s, t0))
     lc = replace(cfg.learner, estimator_epochs=b.estimator_epochs)
     model = train_estimator(data.histories, data.labels, lc, num_sides=cfg.env.pitch.num_regions,
-                            seed=cfg.seed, groups=data.groups)
+                            seed=cfg.seed, groups=data.groups, crossings=data.crossings)
     where = out / "estimator"
     model.save(where)
     rep = model.report
@@ -250,12 +250,13 @@ def _dagger(cfg: RunConfig, b: Budget, base: str, out: Path, workers: int, backe
             info["why"] = f"round {rnd}: fewer than two episodes ended in an aim region"
             break
         model = train_estimator(data.histories, data.labels, lc, num_sides=k, seed=cfg.seed + rnd,
-                                groups=data.groups)
+                                groups=data.groups, crossings=data.crossings)
         current = str(model.save(out / f"estimator_dagger_{rnd}"))
         rep = model.report
         info["rounds"].append({"round": rnd, "dir": current, "samples": int(len(data.labels)),
                                "episodes": int(len(np.unique(data.groups))),
                                "val_accuracy": None if rep is None else rep.val_accuracy,
+                               "lateral_val_mae": None if rep is None else rep.lateral_val_mae,
                                "train_accuracy": None if rep is None else rep.train_accuracy})
         _status(f"DAgger round {rnd}: {len(data.labels)} histories, validation accuracy "
                 f"{rep.val_accuracy if rep else float('nan'):.3f}", t0)

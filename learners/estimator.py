@@ -1,10 +1,14 @@
 """The base intent estimator f_ω: an MLP classifier of the initiator's final side Y ∈ {0..K−1} from the
-responder's observation history (paper Sec. III-A: ŷ_t = f_ω(h_t^G), frozen during self-play).
+responder's observation history (paper Sec. III-A: ŷ_t = f_ω(h_t^G), frozen during self-play), and, when the
+data carries the ball's goal-plane crossing points, a second MLP predicting that lateral crossing point (m).
 
 Training (:func:`train_estimator`) is plain supervised cross-entropy with Adam on (history, final side)
-pairs, after fitting an observation normaliser on the training split. The validation split is drawn by
+pairs, after fitting an observation normaliser on the training split; the lateral head is then fitted by
+least squares on the same split with its own initialisation and minibatch order, so the side classifier is
+the same with or without it. Only the side distribution ŷ enters the responder's observation; the lateral
+prediction is measured (the Policy-F state recording's prediction error). The validation split is drawn by
 ``groups`` (episode ids) when given, so histories of one episode never straddle the split; the model keeps
-its train and validation accuracy.
+its train and validation accuracy (and the lateral head's mean absolute errors).
 
 On disk (:meth:`EstimatorModel.save` / :meth:`EstimatorModel.load`) an estimator is a directory with
 ``estimator.safetensors`` (network and normaliser tensors, sha256 in its metadata) and ``estimator.json``
@@ -15,7 +19,7 @@ CLI (the game layer supplies the data collection, so the library part of this mo
 
     python -m learners.estimator --config FILE --out DIR [--data DATA.npz] [--save-data DATA.npz] [key=value ...]
 
-``DATA.npz`` holds ``histories`` [N, H, D], ``labels`` [N] and optionally ``groups`` [N]. Without ``--data``
+``DATA.npz`` holds ``histories`` [N, H, D], ``labels`` [N] and optionally ``groups`` [N] and ``crossings`` [N]. Without ``--data``
 the ``__main__`` entry wires in :func:`actors.estimator_data.collect_estimator_data` (imported lazily there,
 only when run as a program), which runs ``learner.estimator_episodes`` nominal rollouts; ``--save-data``
 keeps what was collected. Other entry points call :func:`main` with their own ``collect=``.
@@ -54,11 +58,14 @@ class EstimatorLoadError(ValueError):
 
 @dataclass(frozen=True)
 class EstimatorData:
-    """Supervised data: ``histories`` float [N, H, D], ``labels`` int [N] in [0, K), ``groups`` int [N] or None."""
+    """Supervised data: ``histories`` float [N, H, D], ``labels`` int [N] in [0, K), ``groups`` int [N] or None,
+    ``crossings`` float [N] (the ball's lateral goal-plane crossing point of the history's episode, m; NaN
+    where unknown) or None."""
 
     histories: np.ndarray
     labels: np.ndarray
     groups: np.ndarray | None = None
+    crossings: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         h = np.asarray(self.histories, dtype=np.float32)
@@ -74,6 +81,11 @@ class EstimatorData:
             if g.shape != (len(h),):
                 raise ValueError(f"estimator groups must have shape ({len(h)},), got {g.shape}")
             object.__setattr__(self, "groups", g)
+        if self.crossings is not None:
+            c = np.asarray(self.crossings, dtype=np.float64)
+            if c.shape != (len(h),):
+                raise ValueError(f"estimator crossings must have shape ({len(h)},), got {c.shape}")
+            object.__setattr__(self, "crossings", c)
 
 
 @dataclass(frozen=True)
@@ -85,13 +97,16 @@ class EstimatorReport:
     num_train: int
     num_val: int
     epochs: int
+    lateral_train_mae: float | None = None     # the lateral head's mean |predicted − realized crossing| (m)
+    lateral_val_mae: float | None = None
 
 
 class EstimatorModel(Estimator):
-    """f_ω: normaliser → tanh MLP → softmax over the K sides."""
+    """f_ω: normaliser → tanh MLP → softmax over the K sides (and, with ``lateral``, a tanh MLP → the ball's
+    lateral crossing point in metres)."""
 
     def __init__(self, obs_shape: tuple[int, int], num_sides: int, hidden: tuple[int, ...], seed: int = 0,
-                 report: EstimatorReport | None = None) -> None:
+                 report: EstimatorReport | None = None, lateral: bool = False) -> None:
         self.obs_shape = (int(obs_shape[0]), int(obs_shape[1]))
         if min(self.obs_shape) < 1 or num_sides < 2 or not hidden or min(hidden) < 1:
             raise ValueError(f"invalid estimator shape: obs {obs_shape}, K {num_sides}, hidden {hidden}")
@@ -101,6 +116,8 @@ class EstimatorModel(Estimator):
                        torch.Generator().manual_seed(int(seed)))
         self.normalizer = RunningNormalizer((self.obs_shape[1],))
         self.report = report
+        self.lateral_net = None if not lateral else mlp(
+            self.obs_shape[0] * self.obs_shape[1], self.hidden, 1, 1.0, torch.Generator().manual_seed(int(seed) + 2))
 
     @property
     def num_sides(self) -> int:
@@ -121,6 +138,17 @@ class EstimatorModel(Estimator):
         with torch.inference_mode():
             return torch.softmax(self.logits(self._prepare(obs_history)), dim=-1).numpy()
 
+    @property
+    def has_lateral(self) -> bool:
+        return self.lateral_net is not None
+
+    def predict_lateral(self, obs_history: np.ndarray) -> np.ndarray:
+        """Predicted lateral crossing points [B] (m) of histories [B, H, D]; ValueError without the head."""
+        if self.lateral_net is None:
+            raise ValueError("this estimator has no lateral head (retrain it on data with crossing points)")
+        with torch.inference_mode():
+            return self.lateral_net(self._prepare(obs_history).flatten(1))[:, 0].numpy().astype(np.float64)
+
     def accuracy(self, histories: np.ndarray, labels: np.ndarray) -> float:
         """Fraction of histories whose most probable side equals the label."""
         return float((self.predict(histories).argmax(axis=1) == np.asarray(labels)).mean())
@@ -129,6 +157,8 @@ class EstimatorModel(Estimator):
     def tensors(self) -> dict[str, np.ndarray]:
         out = {f"net.{k}": v.detach().cpu().numpy().copy() for k, v in self.net.state_dict().items()}
         out.update({f"obs_norm.{k}": v for k, v in self.normalizer.state_dict().items()})
+        if self.lateral_net is not None:
+            out.update({f"lateral.{k}": v.detach().cpu().numpy().copy() for k, v in self.lateral_net.state_dict().items()})
         return out
 
     def save(self, directory: str | Path) -> Path:
@@ -139,7 +169,7 @@ class EstimatorModel(Estimator):
         digest = content_hash(tensors)
         meta = {
             "format": FORMAT, "obs_shape": list(self.obs_shape), "num_sides": self.num_sides,
-            "hidden": list(self.hidden), "sha256": digest,
+            "hidden": list(self.hidden), "sha256": digest, "lateral": self.has_lateral,
             "report": None if self.report is None else asdict(self.report),
         }
         atomic_write(out / WEIGHTS_FILE, safetensors.numpy.save(tensors, metadata={"format": FORMAT, "sha256": digest}))
@@ -159,7 +189,8 @@ class EstimatorModel(Estimator):
             if meta.get("format") != FORMAT:
                 raise ValueError(f"format is {meta.get('format')!r}, expected {FORMAT!r}")
             report = None if meta.get("report") is None else EstimatorReport(**meta["report"])
-            model = cls(tuple(meta["obs_shape"]), int(meta["num_sides"]), tuple(meta["hidden"]), report=report)
+            model = cls(tuple(meta["obs_shape"]), int(meta["num_sides"]), tuple(meta["hidden"]), report=report,
+                        lateral=bool(meta.get("lateral", False)))
         except (ValueError, KeyError, TypeError) as err:
             raise EstimatorLoadError(f"{meta_path}: invalid estimator metadata ({type(err).__name__}: {err})") from None
         try:
@@ -172,6 +203,10 @@ class EstimatorModel(Estimator):
             model.net.load_state_dict({k[4:]: torch.from_numpy(v.copy()) for k, v in tensors.items()
                                        if k.startswith("net.")}, strict=True)
             model.normalizer.load_state_dict({k: tensors[f"obs_norm.{k}"] for k in ("mean", "var", "count")})
+            if model.lateral_net is not None:
+                model.lateral_net.load_state_dict({k[8:]: torch.from_numpy(v.copy()) for k, v in tensors.items()
+                                                   if k.startswith("lateral.")}, strict=True)
+                model.lateral_net.eval()
         except (RuntimeError, KeyError, ValueError) as err:
             raise EstimatorLoadError(f"{weights_path}: tensors do not fit {META_FILE}: {err}") from None
         model.net.eval()
@@ -193,7 +228,8 @@ def split_indices(n: int, val_fraction: float, rng: np.random.Generator,
 
 
 def train_estimator(histories: np.ndarray, labels: np.ndarray, cfg: LearnerConfig, *, num_sides: int,
-                    seed: int = 0, groups: np.ndarray | None = None) -> EstimatorModel:
+                    seed: int = 0, groups: np.ndarray | None = None,
+                    crossings: np.ndarray | None = None) -> EstimatorModel:
     """Fit f_ω on (history, final side) pairs with the ``cfg.estimator_*`` settings; deterministic in ``seed``.
 
     Args:
@@ -203,14 +239,17 @@ def train_estimator(histories: np.ndarray, labels: np.ndarray, cfg: LearnerConfi
         num_sides: K.
         seed: seeds the split, the init and the minibatch order.
         groups: optional episode id per history; the validation split then holds out whole episodes.
+        crossings: optional lateral crossing point per history (m, NaN unknown): fits the lateral head on
+            the training histories whose crossing is known (needs at least two).
     """
-    data = EstimatorData(histories, labels, groups)
+    data = EstimatorData(histories, labels, groups, crossings)
     if data.labels.min() < 0 or data.labels.max() >= num_sides:
         raise ValueError(f"estimator labels must be in [0, {num_sides}), got range "
                          f"[{data.labels.min()}, {data.labels.max()}]")
     rng = np.random.default_rng(seed)
     train_idx, val_idx = split_indices(len(data.labels), cfg.estimator_val_fraction, rng, data.groups)
-    model = EstimatorModel(data.histories.shape[1:], num_sides, cfg.estimator_hidden, seed=seed)
+    lateral = data.crossings is not None and int(np.isfinite(data.crossings[train_idx]).sum()) >= 2
+    model = EstimatorModel(data.histories.shape[1:], num_sides, cfg.estimator_hidden, seed=seed, lateral=lateral)
     model.normalizer.update(data.histories[train_idx])
     x = torch.from_numpy(model.normalizer.normalize(data.histories[train_idx]))
     y = torch.from_numpy(data.labels[train_idx])
@@ -226,19 +265,54 @@ def train_estimator(histories: np.ndarray, labels: np.ndarray, cfg: LearnerConfi
             loss.backward()
             optimizer.step()
     model.net.eval()
+    maes: tuple[float | None, float | None] = (None, None)
+    if lateral:
+        assert data.crossings is not None
+        maes = _fit_lateral(model, data, train_idx, val_idx, cfg, seed)
     model.report = EstimatorReport(
         train_accuracy=model.accuracy(data.histories[train_idx], data.labels[train_idx]),
         val_accuracy=model.accuracy(data.histories[val_idx], data.labels[val_idx]),
         num_train=int(len(train_idx)), num_val=int(len(val_idx)), epochs=cfg.estimator_epochs,
+        lateral_train_mae=maes[0], lateral_val_mae=maes[1],
     )
     return model
 
 
+def _fit_lateral(model: EstimatorModel, data: EstimatorData, train_idx: np.ndarray, val_idx: np.ndarray,
+                 cfg: LearnerConfig, seed: int) -> tuple[float | None, float | None]:
+    """Least-squares fit of the lateral head on the training histories with a known crossing (the side
+    classifier's normaliser, its own minibatch order); (train, val) mean absolute errors in metres."""
+    assert model.lateral_net is not None and data.crossings is not None
+    net = model.lateral_net
+    known = train_idx[np.isfinite(data.crossings[train_idx])]
+    x = torch.from_numpy(model.normalizer.normalize(data.histories[known])).flatten(1)
+    target = torch.from_numpy(data.crossings[known].astype(np.float32))
+    optimizer = torch.optim.Adam(net.parameters(), lr=cfg.estimator_lr)
+    gen = torch.Generator().manual_seed(seed + 3)
+    net.train()
+    for _ in range(cfg.estimator_epochs):
+        for idx in torch.randperm(len(target), generator=gen).split(cfg.estimator_batch_size):
+            loss = torch.mean((net(x[idx])[:, 0] - target[idx]) ** 2)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+    net.eval()
+
+    def mae(idx: np.ndarray) -> float | None:
+        idx = idx[np.isfinite(data.crossings[idx])]
+        if not len(idx):
+            return None
+        return float(np.mean(np.abs(model.predict_lateral(data.histories[idx]) - data.crossings[idx])))
+
+    return mae(train_idx), mae(val_idx)
+
+
 def load_data(path: str | Path) -> EstimatorData:
-    """Read ``histories``, ``labels`` and optional ``groups`` from an ``.npz`` (no pickle)."""
+    """Read ``histories``, ``labels`` and optional ``groups`` and ``crossings`` from an ``.npz`` (no pickle)."""
     try:
         with np.load(path, allow_pickle=False) as f:
-            return EstimatorData(f["histories"], f["labels"], f["groups"] if "groups" in f.files else None)
+            return EstimatorData(f["histories"], f["labels"], f["groups"] if "groups" in f.files else None,
+                                 f["crossings"] if "crossings" in f.files else None)
     except (OSError, KeyError, ValueError) as err:
         raise ValueError(f"{path}: cannot read estimator data ({err})") from None
 
@@ -248,6 +322,8 @@ def save_data(path: str | Path, data: EstimatorData) -> Path:
     arrays = {"histories": data.histories, "labels": data.labels}
     if data.groups is not None:
         arrays["groups"] = data.groups
+    if data.crossings is not None:
+        arrays["crossings"] = data.crossings
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     out = Path(path)
@@ -292,7 +368,7 @@ def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> i
     if args.save_data is not None:
         save_data(args.save_data, data)
     model = train_estimator(data.histories, data.labels, cfg.learner, num_sides=cfg.env.pitch.num_regions,
-                            seed=cfg.seed, groups=data.groups)
+                            seed=cfg.seed, groups=data.groups, crossings=data.crossings)
     out = model.save(args.out)
     print(json.dumps({"out": str(out), **(asdict(model.report) if model.report else {})}))
     return 0

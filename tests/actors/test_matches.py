@@ -26,3 +26,28 @@ def test_ball_path_starts_at_the_last_decision_before_contact_and_ends_at_the_cr
     assert _ball_path(log, 0.15, 7.5, 0.8) == ((0.0, 0.0), (1.0, 0.1), (3.0, 0.3), (7.5, 0.8))
     assert _ball_path(log, 0.15, 7.5, math.nan)[-1] == (3.0, 0.3)
     assert _ball_path(log, math.nan, 7.5, 0.8) == ()
+
+
+def test_a_match_records_the_lateral_head_at_every_decision_before_contact(tmp_path) -> None:
+    """Real physics, one nominal kick against responder A: with an estimator that has a lateral head the
+    record holds its prediction at each decision before contact (the leads of the side reads), equal to the
+    head applied to that decision's history; an estimator without the head records none."""
+    from actors.env import RESP_FRAME_BASE_DIM
+    from actors.matches import MatchJob, MatchWorker
+    from configs.loader import load
+    from configs.schema import RunConfig
+    from learners.estimator import EstimatorModel
+
+    cfg = load(RunConfig, "configs/smoke.yaml", ["env.estimator="])
+    shape = (cfg.env.timing.history_len, RESP_FRAME_BASE_DIM)
+    with_head = EstimatorModel(shape, 2, (8,), seed=1, lateral=True).save(tmp_path / "lat")
+    without = EstimatorModel(shape, 2, (8,), seed=1).save(tmp_path / "plain")
+    worker = MatchWorker(cfg.env, {"base": str(with_head), "plain": str(without)})
+    job = MatchJob("test", 0, seed=11, initiator="nominal", responder="A", beta=0.8, keep_histories=True)
+    rec_ = worker.run(job)
+    assert math.isfinite(rec_.t_contact) and len(rec_.lateral_reads) == len(rec_.estimator_reads) > 10
+    assert [lead for lead, _ in rec_.lateral_reads] == [lead for lead, _, _ in rec_.estimator_reads]
+    expected = worker.models["base"].predict_lateral(rec_.histories)
+    np.testing.assert_allclose([y for _, y in rec_.lateral_reads], expected, atol=1e-6)
+    assert worker.run(MatchJob("test", 0, seed=11, initiator="nominal", responder="A", beta=0.8,
+                               estimator="plain")).lateral_reads == ()

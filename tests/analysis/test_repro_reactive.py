@@ -26,6 +26,7 @@ class M:
     aim_changes: tuple = ()
     ball_path: tuple = ()
     decoy_side: int = -1
+    lateral_reads: tuple = ()
 
 
 def test_cumulative_save_runs_in_episode_order() -> None:
@@ -77,6 +78,24 @@ def test_read_lock_is_the_last_argmax_change_and_side_fixed_the_last_aim_change(
     assert (sr["revised"]["k"], sr["revised"]["n"]) == (1, 2)
     assert sr["commit_lead_s"]["mean"] == pytest.approx(0.2)
     assert sr["ball_paths"] == {"fall": [[[0.0, 0.0]]]} and sr["prediction_error"] is None
+
+
+def test_lateral_prediction_error_by_lead_at_the_read_lock_and_before_contact() -> None:
+    """|predicted − realized crossing| per 0.1 s lead bin, at the decision nearest the read lock and at the
+    last decision before contact; episodes without a crossing or lateral reads are left out."""
+    reads = ((1.0, 0, 0.6), (0.45, 1, 0.7), (0.05, 1, 0.9))             # argmax locks at lead 0.45 s
+    a = M(crossing_y=0.5, estimator_reads=reads, lateral_reads=((0.95, 0.0), (0.45, 0.3), (0.05, 0.6)))
+    b = M(crossing_y=-0.5, estimator_reads=((0.45, 0, 0.9),), lateral_reads=((0.45, -0.2), (0.15, -0.4)))
+    out = rx.lateral_prediction_error([a, b, M(crossing_y=0.2), M(lateral_reads=((0.5, 0.1),))])
+    assert out["episodes"] == 2
+    assert out["last_before_contact_m"]["mean"] == pytest.approx((0.1 + 0.1) / 2)
+    assert out["at_read_lock_m"]["mean"] == pytest.approx((0.2 + 0.3) / 2)
+    by = {r["lead_lo_s"]: r for r in out["by_lead"]}
+    assert by[0.4]["n"] == 2 and by[0.4]["mean"] == pytest.approx((0.2 + 0.3) / 2)
+    assert by[0.9]["n"] == 1 and by[0.9]["mean"] == pytest.approx(0.5) and by[0.7]["n"] == 0
+    assert out["mean_abs_error_m"]["n"] == 5
+    assert rx.lateral_prediction_error([M(crossing_y=0.1)]) is None
+    assert rx.state_recording([a])["prediction_error"]["episodes"] == 1
 
 
 def test_decoy_breakdown_counts_per_lean_where_the_ball_went_and_what_was_read() -> None:

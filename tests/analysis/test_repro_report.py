@@ -185,3 +185,21 @@ def test_league_sentence_says_whether_the_keeper_saved_from_its_ready_stance():
     assert "saving 5/6 from there" in waited and "uniform bound" not in waited and "mostly read" in waited
     seldom = rr.league_table_sentence({**base, "runs": {"v1": {"pC": "1/6"}}})
     assert "seldom saved" in seldom and "mostly" not in seldom
+
+
+def test_the_lateral_prediction_error_line_gives_our_numbers_or_says_why_there_are_none():
+    from analysis.repro_reactive import lateral_prediction_error
+
+    @dataclass
+    class _M:
+        crossing_y: float
+        lateral_reads: tuple
+        estimator_reads: tuple = ((0.3, 1, 0.9),)
+        t_contact: float = 4.0
+
+    err = lateral_prediction_error([_M(0.5, ((0.35, 0.2), (0.05, 0.45))), _M(-0.5, ((0.35, -0.1), (0.05, -0.4)))])
+    line = rr._lateral_sentence({"prediction_error": err})
+    assert "0.075 ± 0.035 m (n = 2) at the last decision before contact" in line
+    assert "0.350 ± 0.071 m (n = 2) 0.3–0.4 s before contact" in line
+    none = rr._lateral_sentence({"prediction_error": None, "prediction_error_why": "no lateral head"})
+    assert none == "Lateral prediction error: not measured (no lateral head)."

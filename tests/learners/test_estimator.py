@@ -151,3 +151,28 @@ def test_main_uses_the_collector(tmp_path, capsys):
     assert main(["--config", str(config), "--out", str(tmp_path / "e")], collect=collect) == 0
     assert seen == [(2, 0)]
     assert (tmp_path / "e" / META_FILE).is_file()
+
+
+def test_the_lateral_head_learns_the_crossing_point_and_leaves_the_side_classifier_as_it_was(tmp_path):
+    """Crossing points that feature 2 carries (y = 0.8 · level, per episode): the lateral head predicts them
+    well on held-out episodes, survives a save / load, and the side classifier is bitwise the one trained
+    without crossings (its own init and minibatch order)."""
+    x, y, g = synthetic()
+    rng = np.random.default_rng(5)
+    cross = rng.uniform(-1.0, 1.0, size=g.max() + 1)[g]
+    x = x.copy()
+    x[:, :, 2] += cross[:, None]                                     # the crossing shows in feature 2
+    cross[g == 3] = np.nan                                           # one episode without a known crossing
+    plain = train_estimator(x, y, CFG, num_sides=3, seed=0, groups=g)
+    model = train_estimator(x, y, CFG, num_sides=3, seed=0, groups=g, crossings=cross)
+    np.testing.assert_array_equal(model.predict(x), plain.predict(x))
+    assert not plain.has_lateral and model.has_lateral
+    spread = float(np.nanmean(np.abs(cross - np.nanmean(cross))))
+    assert model.report.lateral_val_mae < 0.35 * spread, (model.report, spread)
+    loaded = EstimatorModel.load(model.save(tmp_path / "est"))
+    np.testing.assert_array_equal(loaded.predict_lateral(x[:20]), model.predict_lateral(x[:20]))
+    assert loaded.report == model.report
+    with pytest.raises(ValueError, match="no lateral head"):
+        plain.predict_lateral(x[:2])
+    with pytest.raises(ValueError, match="crossings must have shape"):
+        train_estimator(x, y, CFG, num_sides=3, groups=g, crossings=cross[:-1])
