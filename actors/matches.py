@@ -8,6 +8,8 @@ intent estimator, and plays :class:`MatchJob` episodes:
   (``reactive``: revises away from the keeper's observed early motion). A feint's switch is placed
   ``feint_lead_s`` before the contact time of a nominal pre-pass of the *same* seed and aim (same start, same
   run-up), so every feint switches at the intended lead of its own episode;
+  A job may instead name a learned initiator the worker was given (``initiators``: a league pool member's
+  :class:`learners.model.PolicySpec` and weights), which samples its aim from its own policy every decision;
 - the responder is :class:`actors.responders.Responder` with the job's spec, reading the ŷ of the job's
   estimator (``base``, or another name the worker was given, e.g. the DAgger estimator of responder F).
 
@@ -34,6 +36,7 @@ from actors.env import RESP_FRAME_BASE_DIM, PenaltyEnv
 from actors.responders import SPECS, Responder
 from actors.scripted import FEINT_LEAD_S, ReactiveInitiator, ScriptedInitiator, feint_decision
 from configs.schema import EnvConfig
+from learners.ppo import TorchPolicy
 from swbc.core import ShooterCommand
 
 
@@ -105,11 +108,15 @@ class MatchRecord:
 class MatchWorker:
     """Plays :class:`MatchJob` episodes (module docstring)."""
 
-    def __init__(self, env_cfg: EnvConfig, estimators: str | dict[str, str]) -> None:
+    def __init__(self, env_cfg: EnvConfig, estimators: str | dict[str, str],
+                 initiators: dict[str, tuple[str, dict[str, np.ndarray]]] | None = None) -> None:
+        """``estimators``: name -> estimator directory; ``initiators``: name -> (PolicySpec JSON, weights) of
+        learned initiators jobs may name (the names must not be nominal, feint or reactive)."""
         from learners.estimator import EstimatorModel
 
         if isinstance(estimators, str):
             estimators = {"base": estimators}
+        self.learned = {name: _learned_initiator(name, spec, w, env_cfg) for name, (spec, w) in (initiators or {}).items()}
         self.env_cfg = env_cfg
         self.dirs = dict(estimators)
         self.models = {name: EstimatorModel.load(d) for name, d in self.dirs.items()}
@@ -143,7 +150,7 @@ class MatchWorker:
         env = self.env(job.beta, job.estimator)
         region = int(np.random.default_rng([job.seed, 1]).integers(self.k))
         switch_lead = math.nan
-        initiator: ScriptedInitiator | ReactiveInitiator = ScriptedInitiator("nominal", self.k)
+        initiator: ScriptedInitiator | ReactiveInitiator | TorchPolicy = ScriptedInitiator("nominal", self.k)
         if job.initiator == "reactive":
             initiator = ReactiveInitiator(self.k, self.centers)
         elif job.initiator == "feint":
@@ -152,9 +159,14 @@ class MatchWorker:
             switch = feint_decision(t_nominal, hz, job.feint_lead_s)
             switch_lead = t_nominal - switch / hz
             initiator = ScriptedInitiator("feint", self.k, switch_decision=switch)
+        elif job.initiator in self.learned:
+            initiator = self.learned[job.initiator]
         elif job.initiator != "nominal":
-            raise ValueError(f"unknown initiator {job.initiator!r}; choose nominal, feint or reactive")
-        initiator.region = region
+            raise ValueError(f"unknown initiator {job.initiator!r}; choose nominal, feint, reactive or one of "
+                             f"{sorted(self.learned)}")
+        policy_rng = np.random.default_rng([job.seed, 3])         # a learned initiator's own random stream
+        if not isinstance(initiator, TorchPolicy):
+            initiator.region = region
         if isinstance(initiator, ScriptedInitiator):
             initiator.decision = 0
         responder = Responder(SPECS[job.responder], self.centers, env.cfg.pitch.goal_distance)
@@ -168,7 +180,8 @@ class MatchWorker:
                 hist.append(np.array(obs["responder"][:, :RESP_FRAME_BASE_DIM], np.float32))
             if lateral is not None and not math.isfinite(env.state.t_contact):
                 lat.append(float(lateral.predict_lateral(obs["responder"][None, :, :RESP_FRAME_BASE_DIM])[0]))
-            aim = int(initiator.act(obs["initiator"][None], np.random.default_rng(0))[0][0])
+            rng = policy_rng if isinstance(initiator, TorchPolicy) else np.random.default_rng(0)
+            aim = int(initiator.act(obs["initiator"][None], rng)[0][0])
             keeper = responder.decide(obs["responder"][-1], float(env.data.time))
             obs, *_ = env.step_commands(ShooterCommand(self.centers[aim]), keeper)
         res = env.result()
@@ -197,6 +210,22 @@ class MatchWorker:
         while env.agents and not math.isfinite(env.state.t_contact):
             env.step_commands(cmd, None)
         return float(env.state.t_contact)
+
+
+def _learned_initiator(name: str, spec_json: str, tensors: dict[str, np.ndarray], env_cfg: EnvConfig) -> TorchPolicy:
+    """A league initiator for the matches; refused when its observation layout is not this env's."""
+    from actors.env import INIT_FRAME_DIM
+    from learners.core import Weights
+    from learners.model import PolicySpec
+
+    if name in ("nominal", "feint", "reactive"):
+        raise ValueError(f"learned initiator name {name!r} is a scripted initiator's")
+    spec = PolicySpec.from_json(spec_json)
+    want = (env_cfg.timing.history_len, INIT_FRAME_DIM)
+    if tuple(spec.obs_shape) != want or spec.n_actions != env_cfg.pitch.num_regions:
+        raise ValueError(f"learned initiator {name!r} reads {tuple(spec.obs_shape)} frames with {spec.n_actions} "
+                         f"actions; this env gives {want} and {env_cfg.pitch.num_regions} regions")
+    return TorchPolicy(spec, Weights(version=0, tensors=dict(tensors)))
 
 
 def _aim_changes(log) -> tuple[float, ...]:

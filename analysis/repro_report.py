@@ -98,12 +98,65 @@ def league_table_sentence(t: dict[str, Any]) -> str:
 
 
 V2_NOT_RUN = "league run v2 (β 0.9) for Table II (`reproduce --league-table DIR RUN_V1 RUN_V2` takes it once run)"
-NOT_BUILT = (
-    "learned league responders/initiators in this report's protocol tables (ours are scripted: A, D, E, early, F; "
-    "`python -m league.evaluate RUN --responder latest --initiator nominal|reactive|feint` plays a league keeper "
-    "under the same protocols, docs/RESULTS.md)",
-    V2_NOT_RUN,
-)
+LEAGUE_NOT_RUN = ("learned league responders/initiators under the protocols (`reproduce --league-protocols DIR RUN` "
+                  "plays a league run's newest keeper and shooter in them)")
+NOT_BUILT = (LEAGUE_NOT_RUN, V2_NOT_RUN)
+
+
+def league_protocols_markdown(lp: dict[str, Any], responders: dict[str, Any]) -> list[str]:
+    """The section of ``results["league_protocols"]`` (``reproduce --league-protocols``): the league keeper
+    beside the scripted responders against the same initiators, the league shooter beside the scripted
+    initiators against the same responders."""
+    out = [f"\n## Learned league policies under the protocols (`{lp['run']}`)\n",
+           f"`python -m analysis.reproduce --league-protocols DIR {lp['run']} {lp['episodes']}`: the run's newest "
+           f"keeper (responder member {lp['responder_member']}) and shooter (initiator member "
+           f"{lp['initiator_member']}) at the run's β {lp['beta']}, {lp['episodes']} episodes per cell. The league "
+           "keeper is cut into the coverage cells by its body at contact (p̃1: committed to the ball's side, p̃2: "
+           "to the other, p̃C: still ready); the scripted responders' rows are this report's.\n",
+           "| initiator | responder | save rate | p̃1 | p̃2 | p̃C |", "|---|---|---|---|---|---|"]
+    for ini, row in lp["keeper"].items():
+        cells = row["coverage_cells"]
+        out.append(f"| {ini} | league keeper | {_c(row['save_rate'])} | {_c(cells['p1'])} | {_c(cells['p2'])} | "
+                   f"{_c(cells['pC'])} |")
+        for name in ("A", "D"):
+            scripted = responders.get(f"{name}/{ini}")
+            if scripted:
+                out.append(f"| {ini} | {name} | {_c(scripted['save'])} | | | |")
+    out += ["", "| initiator | responder | keeper save rate | revisions per episode | read accuracy |",
+            "|---|---|---|---|---|"]
+    for resp, row in lp["shooter"].items():
+        out.append(f"| league shooter | {resp} | {_c(row['save'])} | {_f(row['revisions_per_episode'], 2)} | "
+                   f"{_c(row['read_accuracy'])} |")
+        for ini in ("nominal", "feint", "reactive"):
+            scripted = responders.get(f"{resp}/{ini}")
+            if scripted:
+                out.append(f"| {ini} | {resp} | {_c(scripted['save'])} | {_f(scripted['revisions_per_episode'], 2)} | "
+                           f"{_c(scripted['read_accuracy'])} |")
+    out.append("\n" + lp["sentence"])
+    return out
+
+
+def league_protocols_sentence(lp: dict[str, Any], responders: dict[str, Any]) -> str:
+    """Plain words on what the learned policies do in the protocols, from the numbers."""
+    k = lp["keeper"]
+    parts = []
+    if "nominal" in k and "reactive" in k:
+        nom, rea = k["nominal"]["save_rate"], k["reactive"]["save_rate"]
+        a = responders.get("A/reactive")
+        parts.append(f"The league keeper saves {nom['value']:.2f} against the nominal shooter and {rea['value']:.2f} "
+                     f"against the reactive one" + (f" (scripted A: {a['save']['value']:.2f})" if a else "") + ".")
+        pc = k["nominal"]["coverage_cells"]["pC"]
+        if pc and pc["n"]:
+            parts.append(f"Still ready at contact it saved {pc['k']}/{pc['n']} against the nominal shooter; it "
+                         f"committed before contact in {k['nominal']['save_rate']['n'] - pc['n']} of "
+                         f"{k['nominal']['save_rate']['n']} episodes.")
+    sh = lp["shooter"]
+    if "A" in sh:
+        base = responders.get("A/nominal")
+        parts.append(f"Against responder A the league shooter concedes a save rate of {sh['A']['save']['value']:.2f}"
+                     + (f" (the nominal shooter: {base['save']['value']:.2f})" if base else "") + ".")
+    return " ".join(parts)
+
 
 
 # ============================================================================================ counts
@@ -520,8 +573,8 @@ def _f(v: Any, nd: int = 3) -> str:
 
 def _c(c: dict[str, Any] | None) -> str:
     """``0.500 [0.30, 0.70] (5/10)``."""
-    if c is None:
-        return "— (n = 0)"
+    if c is None or c.get("value") is None:              # league metrics give an empty cell as value None
+        return f"— (n = {0 if c is None else c.get('n', 0)})"
     return f"{c['value']:.3f} [{c['lo']:.2f}, {c['hi']:.2f}] ({c['k']}/{c['n']})"
 
 
@@ -787,6 +840,9 @@ def render_markdown(r: dict[str, Any]) -> str:
     if r.get("league_table_ii"):
         for line in league_table_markdown(r["league_table_ii"]):
             add(line)
+    if r.get("league_protocols"):
+        for line in league_protocols_markdown(r["league_protocols"], r["responders"]):
+            add(line)
     add("\n## Qualitative sequences\n")
     add("Keyframe strips of a late revision that misdirects the keeper and of an anticipatory save, cut from "
         "MCAP recordings of real episodes: `python -m actors.keyframes --out docs/sequences` "
@@ -798,7 +854,7 @@ def render_markdown(r: dict[str, Any]) -> str:
 
 
 __all__ = [
-    "LEVEL", "LeadAccuracy", "NOT_BUILT", "PAPER", "READABLE", "accuracy_vs_lead", "check_beta",
+    "LEAGUE_NOT_RUN", "LEVEL", "LeadAccuracy", "NOT_BUILT", "PAPER", "READABLE", "accuracy_vs_lead", "check_beta",
     "check_estimator_vs_deferral", "check_readable", "committed_before_contact", "core_hours", "count_json",
     "deferral_coverage", "deferred", "feint_comparison", "outcome_rates", "prob_lower", "read_accuracy", "readable_lead",
     "render_markdown", "responder_summary", "probe_summary", "beta_table", "mean_commit_lead", "differences",

@@ -4,6 +4,7 @@
         [--estimator DIR] [--workers N] [--backend serial|process|ray] [--ray-address ADDR] [key=value ...]
     python -m analysis.reproduce --rerender DIR      # report.md and figures again from DIR/results.json
     python -m analysis.reproduce --league-table DIR RUN_V1 [RUN_V2]   # Table II from league runs' traces
+    python -m analysis.reproduce --league-protocols DIR RUN [EPISODES]  # a league run's policies in the protocols
 
 A thin entry point: the rollouts run on the workers of the game layer (:class:`actors.probe.ProbePool`
 through :func:`analysis.dicmap.run_dicmap`, :class:`actors.matches.MatchWorker` on
@@ -267,7 +268,7 @@ def _dagger(cfg: RunConfig, b: Budget, base: str, out: Path, workers: int, backe
 
 
 def _run_matches(cfg: RunConfig, estimators: dict[str, str], jobs: list, workers: int, backend: str,
-                 t0: float) -> list:
+                 t0: float, initiators: dict[str, Any] | None = None) -> list:
     from actors.matches import MatchWorker
     from actors.workers import WorkerGroup, WorkerSpec
 
@@ -275,7 +276,8 @@ def _run_matches(cfg: RunConfig, estimators: dict[str, str], jobs: list, workers
         return []
     size = max(1, min(4, math.ceil(len(jobs) / (3 * workers))))
     batches = [jobs[i:i + size] for i in range(0, len(jobs), size)]
-    group = WorkerGroup(WorkerSpec(MatchWorker, (cfg.env, estimators)), min(workers, len(batches)), backend)
+    group = WorkerGroup(WorkerSpec(MatchWorker, (cfg.env, estimators, initiators)), min(workers, len(batches)),
+                        backend)
     last = [0.0]
 
     def progress(done: int, total: int) -> None:
@@ -395,6 +397,17 @@ def rerender(directory: Path) -> int:
     return 0
 
 
+def not_built(results: dict[str, Any]) -> list[str]:
+    """What this code does not build, less what the results already hold (the stored list may be older than
+    the code that re-renders it)."""
+    done = set()
+    if "v2" in (results.get("league_table_ii") or {}).get("runs", {}):
+        done.add(rr.V2_NOT_RUN)
+    if results.get("league_protocols"):
+        done.add(rr.LEAGUE_NOT_RUN)
+    return [x for x in rr.NOT_BUILT if x not in done]
+
+
 def league_table(directory: Path, runs: Sequence[str], draws: int = 100_000, seed: int = 0) -> int:
     """Add Table II from league runs' own traces (``v1`` = the first run, ``v2`` = the second) to a finished
     report's ``results.json``, draw its posterior panels, and re-render (no simulation)."""
@@ -430,14 +443,83 @@ def league_table(directory: Path, runs: Sequence[str], draws: int = 100_000, see
     table["figure"] = str(_posterior_figure(draws_a, cells[0].m, res.k, fig_dir).relative_to(directory))
     results["league_table_ii"] = table
     # what this code does not build (the stored list may be older than the code that re-renders it)
-    results["not_built"] = [x for x in rr.NOT_BUILT if not ("v2" in table["runs"] and x == rr.V2_NOT_RUN)]
+    results["not_built"] = not_built(results)
     path.write_text(json.dumps(results, indent=2) + "\n")
+    return rerender(directory)
+
+
+#: Scripted responders the league shooter plays in ``--league-protocols`` (F needs the report's DAgger estimator).
+LEAGUE_SHOOTER_VS = ("A", "D")
+
+
+def league_protocols(directory: Path, run: str, episodes: int = 40, workers: int = 2) -> int:
+    """Add a league run's newest keeper and shooter under the report's protocols to a finished report's
+    ``results.json`` and re-render: the keeper against the nominal, feint and reactive initiators (the
+    league's own evaluation, :func:`league.evaluate.evaluate`), the shooter against responders
+    :data:`LEAGUE_SHOOTER_VS` reading the run's frozen estimator (:class:`actors.matches.MatchWorker`), at the
+    run's β."""
+    from league.evaluate import evaluate
+    from league.pool import PoolError
+    from league.run import RunError, open_run
+    from league.workers import make_rollout_group
+    from learners.model import policy_spec
+
+    path = directory / "results.json"
+    if not path.is_file():
+        print(f"error: {path} not found (run the reproduction first)", file=sys.stderr)
+        return 2
+    if episodes < 1:
+        print("error: --league-protocols EPISODES must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        cfg, pool = open_run(Path(run))
+        shooter = pool.get("initiator", pool.latest("initiator").member_id)
+    except (RunError, PoolError, ConfigError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if not cfg.env.estimator:
+        print(f"error: {run}: the run has no frozen estimator (env.estimator) for the scripted responders",
+              file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    results = json.loads(path.read_text())
+    lp: dict[str, Any] = {"run": str(run), "episodes": episodes, "beta": cfg.env.launch.beta,
+                          "responder_member": pool.latest("responder").member_id,
+                          "initiator_member": shooter.info.member_id, "keeper": {}, "shooter": {}}
+    group = make_rollout_group(cfg, local=True)
+    try:
+        for ini in ("nominal", "feint", "reactive"):
+            ns = argparse.Namespace(run_dir=run, responder="latest", initiator=ini, episodes=episodes, seed=0)
+            lp["keeper"][ini] = evaluate(cfg, pool, group, ns)
+            _status(f"league keeper vs {ini}: save rate {lp['keeper'][ini]['save_rate']['value']:.3f}", t0)
+    finally:
+        group.close()
+    spec = policy_spec("initiator", tuple(shooter.info.obs_shape), cfg.env, cfg.learner)
+    learned = {"league": (spec.to_json(), dict(shooter.weights))}
+    jobs = [j for resp in LEAGUE_SHOOTER_VS
+            for j in _jobs(f"league/{resp}", episodes, "league", resp, cfg.env.launch.beta, cfg.seed)]
+    records = _run_matches(cfg, {"base": cfg.env.estimator}, jobs, workers, "process", t0, learned)
+    k = cfg.env.pitch.num_regions
+    for resp in LEAGUE_SHOOTER_VS:
+        lp["shooter"][resp] = rr.responder_summary([m for m in records if m.responder == resp], k)
+        _status(f"league shooter vs {resp}: keeper save rate {lp['shooter'][resp]['save']['value']:.3f}", t0)
+    lp["wall_s"] = time.perf_counter() - t0
+    lp["sentence"] = rr.league_protocols_sentence(lp, results["responders"])
+    results["league_protocols"] = lp
+    results["not_built"] = not_built(results)
+    path.write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
     return rerender(directory)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point (module docstring); returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--league-protocols"]:
+        if not 3 <= len(argv) <= 4 or (len(argv) == 4 and not argv[3].isdigit()):
+            print("error: --league-protocols takes a report directory, a league run directory and optionally "
+                  "a number of episodes per cell", file=sys.stderr)
+            return 2
+        return league_protocols(Path(argv[1]), argv[2], int(argv[3]) if len(argv) == 4 else 40)
     if argv[:1] == ["--league-table"]:
         if not 3 <= len(argv) <= 4:
             print("error: --league-table takes a report directory and one or two league run directories",

@@ -51,3 +51,35 @@ def test_a_match_records_the_lateral_head_at_every_decision_before_contact(tmp_p
     np.testing.assert_allclose([y for _, y in rec_.lateral_reads], expected, atol=1e-6)
     assert worker.run(MatchJob("test", 0, seed=11, initiator="nominal", responder="A", beta=0.8,
                                estimator="plain")).lateral_reads == ()
+
+
+def test_a_learned_initiator_plays_from_its_own_policy_and_a_wrong_layout_is_refused(tmp_path) -> None:
+    """A league shooter whose policy puts all its mass on region 1 kicks every decision there (real
+    physics): the ball ends in region 1 and its aim never changes; a policy for other frames is refused."""
+    import dataclasses
+
+    import torch
+
+    from actors.env import INIT_FRAME_DIM, RESP_FRAME_BASE_DIM
+    from actors.matches import MatchJob, MatchWorker
+    from configs.loader import load
+    from configs.schema import RunConfig
+    from learners.estimator import EstimatorModel
+    from learners.model import policy_spec
+    from learners.ppo import PPOLearner
+
+    cfg = load(RunConfig, "configs/smoke.yaml", ["env.estimator="])
+    est = EstimatorModel((cfg.env.timing.history_len, RESP_FRAME_BASE_DIM), 2, (8,), seed=1).save(tmp_path / "e")
+
+    spec = policy_spec("initiator", (cfg.env.timing.history_len, INIT_FRAME_DIM), cfg.env, cfg.learner)
+    learner = PPOLearner(spec, cfg.learner, total_updates=1, seed=0)
+    with torch.no_grad():
+        learner.model.actor[-1].bias.copy_(torch.tensor([-30.0, 30.0]))
+    tensors = dict(learner.weights().tensors)
+    worker = MatchWorker(cfg.env, {"base": str(est)}, {"league": (spec.to_json(), tensors)})
+    # seed 5 draws region 0 for a scripted shooter: only the learned policy sends this ball to region 1
+    rec_ = worker.run(MatchJob("test", 0, seed=5, initiator="league", responder="D", beta=0.8))
+    assert rec_.side == 1 and rec_.aim_changes == () and math.isfinite(rec_.t_contact)
+    wrong = dataclasses.replace(spec, obs_shape=(spec.obs_shape[0] + 1, spec.obs_shape[1]))
+    with pytest.raises(ValueError, match="reads"):
+        MatchWorker(cfg.env, {"base": str(est)}, {"league": (wrong.to_json(), tensors)})

@@ -76,6 +76,39 @@ def test_tiny_budget_end_to_end(tmp_path, capsys) -> None:
     assert set(r2["league_table_ii"]["runs"]) == {"v1", "v2"} and r2["league_table_ii"]["p1"] == "12/16"
     assert not any("league run v2" in x for x in r2["not_built"])
     assert "v2 not run here" not in (out / "report.md").read_text()
+    # a league run's policies under the protocols: a hand-made run directory (the report's estimator, fresh
+    # policies in the pool), one episode per cell
+    run = _league_run(tmp_path / "run", out / "estimator")
+    assert reproduce.main(["--league-protocols", str(out), str(run), "1"]) == 0
+    r3 = json.loads((out / "results.json").read_text())
+    lp = r3["league_protocols"]
+    assert set(lp["keeper"]) == {"nominal", "feint", "reactive"} and set(lp["shooter"]) == {"A", "D"}
+    assert all(row["save_rate"]["n"] == 1 for row in lp["keeper"].values())
+    assert all(row["episodes"] == 1 for row in lp["shooter"].values())
+    assert not any("--league-protocols" in x for x in r3["not_built"])
+    md = (out / "report.md").read_text()
+    assert "## Learned league policies under the protocols" in md and "| nominal | league keeper |" in md
+    assert r3["responders"] == before["responders"] and r3["league_table_ii"] == r2["league_table_ii"]
+
+
+def _league_run(run: Path, estimator: Path) -> Path:
+    """A league run directory as league.evaluate opens it: config.yaml and one fresh member per role."""
+    from configs.loader import dump, load
+    from configs.schema import RunConfig
+    from league.pool import LocalPolicyPool
+    from league.run import policy_specs
+    from learners.ppo import PPOLearner
+
+    cfg = load(RunConfig, "configs/default.yaml", [f"env.estimator={estimator}", "workers.num_workers=1",
+                                                    "workers.envs_per_worker=1"])
+    run.mkdir(parents=True)
+    dump(cfg, run / "config.yaml")
+    pool = LocalPolicyPool(run / "pool")
+    for i, (role, spec) in enumerate(policy_specs(cfg).items()):
+        w = PPOLearner(spec, cfg.learner, total_updates=1, seed=i).weights()
+        pool.add(role, w.tensors, parent_id=None, learner_iteration=0, weights_version=0, obs_shape=spec.obs_shape,
+                 action_shape=(spec.n_actions,), head=spec.head, hazard_step=spec.hazard_step)
+    return run
 
 
 def test_league_table_refuses_runs_without_traces(tmp_path, capsys) -> None:
@@ -88,6 +121,19 @@ def test_league_table_refuses_runs_without_traces(tmp_path, capsys) -> None:
     assert len(err) == 1 and "no iteration with a trace" in err[0]
     assert (tmp_path / "rep" / "results.json").read_text() == "{}"           # nothing written
     assert reproduce.main(["--league-table", str(tmp_path / "rep")]) == 2
+
+
+def test_league_protocols_refuses_bad_arguments_in_one_line(tmp_path, capsys) -> None:
+    (tmp_path / "rep").mkdir()
+    (tmp_path / "rep" / "results.json").write_text("{}")
+    for argv in (["--league-protocols", str(tmp_path / "rep")],
+                 ["--league-protocols", str(tmp_path / "rep"), str(tmp_path / "run"), "many"],
+                 ["--league-protocols", str(tmp_path / "rep"), str(tmp_path / "no-run")],
+                 ["--league-protocols", str(tmp_path / "none"), str(tmp_path / "run")]):
+        assert reproduce.main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error:")
+    assert (tmp_path / "rep" / "results.json").read_text() == "{}"           # nothing written
 
 
 def test_rerender_needs_a_results_file(tmp_path, capsys) -> None:
