@@ -64,6 +64,25 @@ def test_local_run_writes_the_run_directory(tmp_path):
 
 
 
+def test_self_play_episodes_train_both_roles_and_count_once(tmp_path):
+    """league.self_play_episodes: each iteration adds live-vs-live episodes that both learners train on (so
+    they count once in the episode totals), and best responses warm-started from the newest members."""
+    d = tmp_path / "sp"
+    proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(d), *FAST,
+               "league.self_play_episodes=3", "league.exploit_init=latest")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["episodes"] == 3 * (4 * 2 + 3) and summary["lost_episodes"] == 0
+    assert sum(summary["outcomes"]["train"].values()) == summary["episodes"]
+    assert summary["exploitability"]["init"] == "latest"
+    plain = tmp_path / "plain"
+    assert run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(plain), *FAST).returncode == 0
+    for role in ("initiator", "responder"):                            # the self-play steps joined both
+        steps = {k: [json.loads(s)[f"{role}/num_steps"] for s in (k / "metrics.jsonl").read_text().splitlines()]
+                 for k in (d, plain)}
+        assert all(a > b for a, b in zip(steps[d], steps[plain], strict=True)), (role, steps)
+
+
 def test_split_run_is_bitwise_identical(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     assert run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(a), *FAST).returncode == 0
