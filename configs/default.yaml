@@ -34,7 +34,8 @@ league:
   max_cell_halfwidth: 0.25
   max_cell_episodes: 24
   trace_episodes: 12
-  exploit_iterations: 8
+  exploit_iterations: 4     # best responses warm-started from the newest members (exploit_init), then trained
+  exploit_init: latest      # against the frozen meta-strategy: fresh 8-iteration ones measured 0.000 first and last
   exploit_episodes: 40
   record_eval: 1
 workers:
