@@ -132,7 +132,7 @@ def league_protocols_markdown(lp: dict[str, Any], responders: dict[str, Any]) ->
             if scripted:
                 out.append(f"| {ini} | {resp} | {_c(scripted['save'])} | {_f(scripted['revisions_per_episode'], 2)} | "
                            f"{_c(scripted['read_accuracy'])} |")
-    out.append("\n" + lp["sentence"])
+    out.append("\n" + league_protocols_sentence(lp, responders))
     return out
 
 
@@ -150,10 +150,10 @@ def league_protocols_sentence(lp: dict[str, Any], responders: dict[str, Any]) ->
             parts.append(f"Still ready at contact it saved {pc['k']}/{pc['n']} against the nominal shooter; it "
                          f"committed before contact in {k['nominal']['save_rate']['n'] - pc['n']} of "
                          f"{k['nominal']['save_rate']['n']} episodes.")
-    sh = lp["shooter"]
-    if "A" in sh:
-        base = responders.get("A/nominal")
-        parts.append(f"Against responder A the league shooter concedes a save rate of {sh['A']['save']['value']:.2f}"
+    for name, row in lp["shooter"].items():
+        base = responders.get(f"{name}/nominal")
+        parts.append(f"Against responder {name} the league shooter, revising {row['revisions_per_episode']:.1f} times "
+                     f"an episode, concedes a save rate of {row['save']['value']:.2f}"
                      + (f" (the nominal shooter: {base['save']['value']:.2f})" if base else "") + ".")
     return " ".join(parts)
 

@@ -504,7 +504,6 @@ def league_protocols(directory: Path, run: str, episodes: int = 40, workers: int
         lp["shooter"][resp] = rr.responder_summary([m for m in records if m.responder == resp], k)
         _status(f"league shooter vs {resp}: keeper save rate {lp['shooter'][resp]['save']['value']:.3f}", t0)
     lp["wall_s"] = time.perf_counter() - t0
-    lp["sentence"] = rr.league_protocols_sentence(lp, results["responders"])
     results["league_protocols"] = lp
     results["not_built"] = not_built(results)
     path.write_text(json.dumps(results, indent=2, default=_json_default) + "\n")

@@ -46,6 +46,7 @@ env:
     keeper_policy: ''
     start_jitter: 0.02
   estimator: runs/estimator
+  wait_action: keep
 learner:
   lr: 0.003
   lr_schedule: linear
@@ -76,6 +77,7 @@ learner:
   value_norm: true
   entropy_coef_end: 0.0
   explore_logit_std: 0.0
+  responder_head: hazard
   placement: actor
   device: cpu
 league:
@@ -89,11 +91,13 @@ league:
   record_eval: 1
   checkpoint_every: 1
   episodes_per_iter: 32
+  self_play_episodes: 0
   keep_checkpoints: 3
   max_cell_halfwidth: 0.25
   max_cell_episodes: 24
   trace_episodes: 12
-  exploit_iterations: 8
+  exploit_iterations: 4
+  exploit_init: latest
   exploit_episodes: 40
 workers:
   num_workers: 2
