@@ -1,4 +1,4 @@
-# The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores; measured 27 min + 11 min of exploitability, docs/RESULTS.md).
+# The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores; measured 22 min + 5 min of exploitability, docs/RESULTS.md).
 # `make run` trains the frozen intent estimator into runs/estimator first if it is missing.
 # The responder starts neutral in continuous time: its hazard head (learners.model) commits at a rate of one
 # per episode time limit at initialisation, whatever the decision rate; action 0 waits (keeps the command in
