@@ -295,7 +295,7 @@ class LeagueConfig:
     max_cell_episodes: int = _f(64, "no payoff cell is played more than this many episodes by re-play")
     trace_episodes: int = _f(12, "evaluation episodes of the newest initiator against the newest responder "
                                  "each iteration, for the physical-trace metrics (0: none)")
-    exploit_iterations: int = _f(8, "PPO iterations of each fresh best response when the run measures the "
+    exploit_iterations: int = _f(8, "PPO iterations of each best response when the run measures the "
                                     "exploitability of its first and last meta-strategy (0: not measured)")
     exploit_init: str = _f("fresh", "where each best response starts: fresh (a new network) or latest (the "
                                     "pool's newest member of its role, then trained against the frozen "
