@@ -135,6 +135,7 @@ def learner_policy(role: str, handle: LearnerHandle, name: str) -> PolicyRef:
 
 
 def _shares(episodes: int, workers: int) -> list[int]:
+    """``episodes`` split over ``workers`` as evenly as whole episodes allow (the first ones get one more)."""
     return [episodes // workers + (1 if i < episodes % workers else 0) for i in range(workers)]
 
 
@@ -315,8 +316,7 @@ class LeagueEvaluator:
     def play_split(self, initiator: Mixture, responder: Mixture, episodes: int, seed: int,
                    kind: str) -> list[EpisodeStats]:
         """``episodes`` episodes of the pair split over the workers; the episodes that came back."""
-        w = self.group.num_workers
-        shares = [episodes // w + (1 if i < episodes % w else 0) for i in range(w)]
+        shares = _shares(episodes, self.group.num_workers)
         reqs = [EvalRequest(initiator, responder, n, derive_seed(seed, i)) for i, n in enumerate(shares) if n]
         return [e for r in self.play(reqs, kind) if isinstance(r, EvalResult) for e in r.episodes]
 
