@@ -452,17 +452,40 @@ def league_table(directory: Path, runs: Sequence[str], draws: int = 100_000, see
 LEAGUE_SHOOTER_VS = ("A", "D")
 
 
+def _league_cells(cfg: RunConfig, pool: Any, shooter: Any, run: str, episodes: int, workers: int,
+                  lp: dict[str, Any], t0: float) -> None:
+    """Play the cells of :func:`league_protocols` into ``lp["keeper"]`` and ``lp["shooter"]``."""
+    from league.evaluate import evaluate
+    from league.workers import make_rollout_group
+    from learners.model import policy_spec
+
+    group = make_rollout_group(cfg, local=True)
+    try:
+        for ini in ("nominal", "feint", "reactive"):
+            ns = argparse.Namespace(run_dir=run, responder="latest", initiator=ini, episodes=episodes, seed=0)
+            lp["keeper"][ini] = evaluate(cfg, pool, group, ns)
+            _status(f"league keeper vs {ini}: save rate {lp['keeper'][ini]['save_rate']['value']:.3f}", t0)
+    finally:
+        group.close()
+    spec = policy_spec("initiator", tuple(shooter.info.obs_shape), cfg.env, cfg.learner)
+    learned = {"league": (spec.to_json(), dict(shooter.weights))}
+    jobs = [j for resp in LEAGUE_SHOOTER_VS
+            for j in _jobs(f"league/{resp}", episodes, "league", resp, cfg.env.launch.beta, cfg.seed)]
+    records = _run_matches(cfg, {"base": cfg.env.estimator}, jobs, workers, "process", t0, learned)
+    k = cfg.env.pitch.num_regions
+    for resp in LEAGUE_SHOOTER_VS:
+        lp["shooter"][resp] = rr.responder_summary([m for m in records if m.responder == resp], k)
+        _status(f"league shooter vs {resp}: keeper save rate {lp['shooter'][resp]['save']['value']:.3f}", t0)
+
+
 def league_protocols(directory: Path, run: str, episodes: int = 40, workers: int = 2) -> int:
     """Add a league run's newest keeper and shooter under the report's protocols to a finished report's
     ``results.json`` and re-render: the keeper against the nominal, feint and reactive initiators (the
     league's own evaluation, :func:`league.evaluate.evaluate`), the shooter against responders
     :data:`LEAGUE_SHOOTER_VS` reading the run's frozen estimator (:class:`actors.matches.MatchWorker`), at the
     run's β."""
-    from league.evaluate import evaluate
     from league.pool import PoolError
     from league.run import RunError, open_run
-    from league.workers import make_rollout_group
-    from learners.model import policy_spec
 
     path = directory / "results.json"
     if not path.is_file():
@@ -486,23 +509,11 @@ def league_protocols(directory: Path, run: str, episodes: int = 40, workers: int
     lp: dict[str, Any] = {"run": str(run), "episodes": episodes, "beta": cfg.env.launch.beta,
                           "responder_member": pool.latest("responder").member_id,
                           "initiator_member": shooter.info.member_id, "keeper": {}, "shooter": {}}
-    group = make_rollout_group(cfg, local=True)
     try:
-        for ini in ("nominal", "feint", "reactive"):
-            ns = argparse.Namespace(run_dir=run, responder="latest", initiator=ini, episodes=episodes, seed=0)
-            lp["keeper"][ini] = evaluate(cfg, pool, group, ns)
-            _status(f"league keeper vs {ini}: save rate {lp['keeper'][ini]['save_rate']['value']:.3f}", t0)
-    finally:
-        group.close()
-    spec = policy_spec("initiator", tuple(shooter.info.obs_shape), cfg.env, cfg.learner)
-    learned = {"league": (spec.to_json(), dict(shooter.weights))}
-    jobs = [j for resp in LEAGUE_SHOOTER_VS
-            for j in _jobs(f"league/{resp}", episodes, "league", resp, cfg.env.launch.beta, cfg.seed)]
-    records = _run_matches(cfg, {"base": cfg.env.estimator}, jobs, workers, "process", t0, learned)
-    k = cfg.env.pitch.num_regions
-    for resp in LEAGUE_SHOOTER_VS:
-        lp["shooter"][resp] = rr.responder_summary([m for m in records if m.responder == resp], k)
-        _status(f"league shooter vs {resp}: keeper save rate {lp['shooter'][resp]['save']['value']:.3f}", t0)
+        _league_cells(cfg, pool, shooter, run, episodes, workers, lp, t0)
+    except (ValueError, PoolError) as err:       # a feint against skills that never kick, a layout mismatch
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     lp["wall_s"] = time.perf_counter() - t0
     results["league_protocols"] = lp
     results["not_built"] = not_built(results)
