@@ -164,7 +164,7 @@ class MatchWorker:
         elif job.initiator != "nominal":
             raise ValueError(f"unknown initiator {job.initiator!r}; choose nominal, feint, reactive or one of "
                              f"{sorted(self.learned)}")
-        policy_rng = np.random.default_rng([job.seed, 3])         # a learned initiator's own random stream
+        policy_rng = np.random.default_rng([job.seed, 3])         # a learned initiator's stream (scripted: unused)
         if not isinstance(initiator, TorchPolicy):
             initiator.region = region
         if isinstance(initiator, ScriptedInitiator):
@@ -180,8 +180,7 @@ class MatchWorker:
                 hist.append(np.array(obs["responder"][:, :RESP_FRAME_BASE_DIM], np.float32))
             if lateral is not None and not math.isfinite(env.state.t_contact):
                 lat.append(float(lateral.predict_lateral(obs["responder"][None, :, :RESP_FRAME_BASE_DIM])[0]))
-            rng = policy_rng if isinstance(initiator, TorchPolicy) else np.random.default_rng(0)
-            aim = int(initiator.act(obs["initiator"][None], rng)[0][0])
+            aim = int(initiator.act(obs["initiator"][None], policy_rng)[0][0])
             keeper = responder.decide(obs["responder"][-1], float(env.data.time))
             obs, *_ = env.step_commands(ShooterCommand(self.centers[aim]), keeper)
         res = env.result()
