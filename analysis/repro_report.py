@@ -132,6 +132,8 @@ def league_protocols_markdown(lp: dict[str, Any], responders: dict[str, Any]) ->
             if scripted:
                 out.append(f"| {ini} | {resp} | {_c(scripted['save'])} | {_f(scripted['revisions_per_episode'], 2)} | "
                            f"{_c(scripted['read_accuracy'])} |")
+    for resp, why in (lp.get("not_played") or {}).items():
+        out.append(f"| league shooter | {resp} | not played: {why} | | |")
     out.append("\n" + league_protocols_sentence(lp, responders))
     return out
 
@@ -151,10 +153,11 @@ def league_protocols_sentence(lp: dict[str, Any], responders: dict[str, Any]) ->
                          f"committed before contact in {k['nominal']['save_rate']['n'] - pc['n']} of "
                          f"{k['nominal']['save_rate']['n']} episodes.")
     for name, row in lp["shooter"].items():
-        base = responders.get(f"{name}/nominal")
+        scripted = next(((ini, responders[f"{name}/{ini}"]) for ini in ("nominal", "reactive")
+                         if f"{name}/{ini}" in responders), None)
         parts.append(f"Against responder {name} the league shooter, revising {row['revisions_per_episode']:.1f} times "
                      f"an episode, concedes a save rate of {row['save']['value']:.2f}"
-                     + (f" (the nominal shooter: {base['save']['value']:.2f})" if base else "") + ".")
+                     + (f" (the {scripted[0]} shooter: {scripted[1]['save']['value']:.2f})" if scripted else "") + ".")
     return " ".join(parts)
 
 

@@ -448,12 +448,13 @@ def league_table(directory: Path, runs: Sequence[str], draws: int = 100_000, see
     return rerender(directory)
 
 
-#: Scripted responders the league shooter plays in ``--league-protocols`` (F needs the report's DAgger estimator).
-LEAGUE_SHOOTER_VS = ("A", "D")
+#: Scripted responders the league shooter plays in ``--league-protocols`` (F reads the report's DAgger estimator,
+#: the others the run's frozen one).
+LEAGUE_SHOOTER_VS = ("A", "D", "E", "F")
 
 
 def _league_cells(cfg: RunConfig, pool: Any, shooter: Any, run: str, episodes: int, workers: int,
-                  lp: dict[str, Any], t0: float) -> None:
+                  lp: dict[str, Any], t0: float, dagger: str | None = None) -> None:
     """Play the cells of :func:`league_protocols` into ``lp["keeper"]`` and ``lp["shooter"]``."""
     from league.evaluate import evaluate
     from league.workers import make_rollout_group
@@ -469,11 +470,14 @@ def _league_cells(cfg: RunConfig, pool: Any, shooter: Any, run: str, episodes: i
         group.close()
     spec = policy_spec("initiator", tuple(shooter.info.obs_shape), cfg.env, cfg.learner)
     learned = {"league": (spec.to_json(), dict(shooter.weights))}
-    jobs = [j for resp in LEAGUE_SHOOTER_VS
-            for j in _jobs(f"league/{resp}", episodes, "league", resp, cfg.env.launch.beta, cfg.seed)]
-    records = _run_matches(cfg, {"base": cfg.env.estimator}, jobs, workers, "process", t0, learned)
+    played = [resp for resp in LEAGUE_SHOOTER_VS if resp != "F" or dagger]
+    jobs = [j for resp in played
+            for j in _jobs(f"league/{resp}", episodes, "league", resp, cfg.env.launch.beta, cfg.seed,
+                           "dagger" if resp == "F" else "base")]
+    estimators = {"base": cfg.env.estimator, **({"dagger": dagger} if dagger else {})}
+    records = _run_matches(cfg, estimators, jobs, workers, "process", t0, learned)
     k = cfg.env.pitch.num_regions
-    for resp in LEAGUE_SHOOTER_VS:
+    for resp in played:
         lp["shooter"][resp] = rr.responder_summary([m for m in records if m.responder == resp], k)
         _status(f"league shooter vs {resp}: keeper save rate {lp['shooter'][resp]['save']['value']:.3f}", t0)
 
@@ -509,8 +513,13 @@ def league_protocols(directory: Path, run: str, episodes: int = 40, workers: int
     lp: dict[str, Any] = {"run": str(run), "episodes": episodes, "beta": cfg.env.launch.beta,
                           "responder_member": pool.latest("responder").member_id,
                           "initiator_member": shooter.info.member_id, "keeper": {}, "shooter": {}}
+    dagger = (results.get("dagger") or {}).get("dir")
+    if not (dagger and Path(dagger).is_dir()):
+        lp["not_played"] = {"F": f"the report's DAgger estimator ({dagger or 'none trained'}) is not on this machine"}
+        _status(f"league shooter vs F not played: {lp['not_played']['F']}", t0)
+        dagger = None
     try:
-        _league_cells(cfg, pool, shooter, run, episodes, workers, lp, t0)
+        _league_cells(cfg, pool, shooter, run, episodes, workers, lp, t0, dagger)
     except (ValueError, PoolError) as err:       # a feint against skills that never kick, a layout mismatch
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -82,13 +82,21 @@ def test_tiny_budget_end_to_end(tmp_path, capsys) -> None:
     assert reproduce.main(["--league-protocols", str(out), str(run), "1"]) == 0
     r3 = json.loads((out / "results.json").read_text())
     lp = r3["league_protocols"]
-    assert set(lp["keeper"]) == {"nominal", "feint", "reactive"} and set(lp["shooter"]) == {"A", "D"}
+    assert set(lp["keeper"]) == {"nominal", "feint", "reactive"} and set(lp["shooter"]) == {"A", "D", "E", "F"}
     assert all(row["save_rate"]["n"] == 1 for row in lp["keeper"].values())
-    assert all(row["episodes"] == 1 for row in lp["shooter"].values())
+    assert all(row["episodes"] == 1 for row in lp["shooter"].values()) and "not_played" not in lp
     assert not any("--league-protocols" in x for x in r3["not_built"])
     md = (out / "report.md").read_text()
     assert "## Learned league policies under the protocols" in md and "| nominal | league keeper |" in md
+    assert "| league shooter | F |" in md
     assert r3["responders"] == before["responders"] and r3["league_table_ii"] == r2["league_table_ii"]
+    # without the report's DAgger estimator F is not played, and the report says so
+    dagger = Path(r3["dagger"]["dir"])
+    dagger.rename(dagger.with_name("moved"))
+    assert reproduce.main(["--league-protocols", str(out), str(run), "1"]) == 0
+    lp = json.loads((out / "results.json").read_text())["league_protocols"]
+    assert set(lp["shooter"]) == {"A", "D", "E"} and "DAgger" in lp["not_played"]["F"]
+    assert "| league shooter | F | not played:" in (out / "report.md").read_text()
 
 
 def _league_run(run: Path, estimator: Path) -> Path:
