@@ -21,6 +21,9 @@ force, the switch count ignores it). :meth:`PenaltyEnv.can_act` tells, each fram
 (columns ``INIT_CAN_ACT``, ``RESP_CAN_ACT``), and every ``infos[agent]`` carries ``can_act`` for the next decision, so that
 learners can mask those decisions out of the policy loss.
 
+:meth:`PenaltyEnv.critic_state` gives the simulator's current state (both roles' undelayed frames) for a
+privileged critic (``learner.critic: privileged``); no policy observes it.
+
 A timeout (``timing.max_episode_s``, with the normalised time in every frame) is terminal with its reward,
 never a truncation.
 
@@ -58,6 +61,7 @@ INIT_FRAME_DIM = 21
 RESP_FRAME_BASE_DIM = 30
 INIT_CAN_ACT = INIT_FRAME_DIM - 1          # frame column: the role can act (1.0) or not (0.0)
 RESP_CAN_ACT = RESP_FRAME_BASE_DIM - 1
+CRITIC_STATE_DIM = INIT_FRAME_DIM + RESP_FRAME_BASE_DIM   # PenaltyEnv.critic_state: both roles' current frames
 SHOOTER_FALL_HEIGHT = 0.45   # pelvis below this before contact: the shooter has fallen
 KEEPER_FALL_UP = 0.3         # base z-axis up-component below this: the keeper has fallen
 # Step physics one by one while a sole centre is this close to the ball: contact needs ~0.2 m (ball radius +
@@ -257,6 +261,13 @@ class PenaltyEnv(ParallelEnv):
         self._append_frames()
         acts = self.can_act()
         return self._observations(), {a: {"can_act": acts[a]} for a in AGENTS}
+
+    def critic_state(self) -> np.ndarray:
+        """The simulator's current state for a privileged critic (``learner.critic: privileged``), float32
+        [CRITIC_STATE_DIM]: the initiator's current frame, undelayed (with the aim in force), then the
+        responder's without ŷ (with the keeper's command in force). Neither policy observes it."""
+        st = self.state
+        return np.concatenate([st.init_frames[-1], st.resp_frames[-1][:RESP_FRAME_BASE_DIM]]).astype(np.float32)
 
     def can_act(self) -> dict[str, bool]:
         """Whether a command issued now could still change what each role's body does (module docstring)."""

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from actors.env import DecisionRecord, EpisodeResult, PenaltyEnv
+from actors.env import CRITIC_STATE_DIM, DecisionRecord, EpisodeResult, PenaltyEnv
 from actors.scripted import INITIATORS, ReactiveInitiator, ScriptedInitiator
 from actors.workers import Stored
 from configs.schema import EnvConfig, LearnerConfig, PitchConfig
@@ -258,8 +258,9 @@ class RolloutWorker:
         self.cfg = env_cfg
         self.index = worker_index
         self.k = env_cfg.pitch.num_regions
-        self.specs = {role: policy_spec(role, self.envs[0].observation_space(role).shape, env_cfg, learner_cfg)
-                      for role in ROLES}
+        self.specs = {role: policy_spec(role, self.envs[0].observation_space(role).shape, env_cfg, learner_cfg,
+                                        CRITIC_STATE_DIM) for role in ROLES}
+        self.privileged = any(spec.critic_dim for spec in self.specs.values())
         self._weights: dict[tuple, Weights] = {}
         self._policies: dict[tuple, TorchPolicy] = {}
         if pid_dir:
@@ -349,7 +350,8 @@ class RolloutWorker:
         for env in self.envs[: min(len(self.envs), req.episodes)]:
             start(_Slot(env))
         while active:
-            acted = {r: self._act_live(pol, r, active) for r, pol in lives.items()}
+            crit = np.stack([s.env.critic_state() for s in active]) if self.privileged else None
+            acted = {r: self._act_live(pol, r, active, crit) for r, pol in lives.items()}
             for i, slot in enumerate(active):
                 actions = {r: int(acted[r][0][i]) for r in lives}
                 if not req.opponent_learns:
@@ -357,10 +359,11 @@ class RolloutWorker:
                 slot.resp_actions.append(actions["responder"])
                 slot.resp_acting.append(slot.can_act["responder"])
                 next_obs, rew, term, trunc, infos = slot.env.step(actions)
+                next_crit = slot.env.critic_state() if crit is not None else None
                 for r in lives:
                     slot.steps[r].append((slot.obs[r], actions[r], acted[r][1][i], acted[r][2][i], rew[r],
                                           term[r] or trunc[r], trunc[r], next_obs[r], slot.can_act[r],
-                                          slot.offsets[r]))
+                                          slot.offsets[r], None if crit is None else crit[i], next_crit))
                 slot.obs = next_obs
                 slot.can_act = {r: bool(infos[r]["can_act"]) for r in ROLES}
             for slot in [s for s in active if not s.env.agents]:
@@ -375,11 +378,14 @@ class RolloutWorker:
         return head, batches if req.opponent_learns else batches[role]
 
     @staticmethod
-    def _act_live(live: TorchPolicy, role: str, active: list[_Slot]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One batched forward pass of a live policy over the active slots (each samples from its own stream)."""
+    def _act_live(live: TorchPolicy, role: str, active: list[_Slot], crit: np.ndarray | None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One batched forward pass of a live policy over the active slots (each samples from its own stream);
+        ``crit`` holds the slots' simulator states for a privileged critic."""
         offsets = [s.offsets[role] for s in active]
         return live.act(np.stack([s.obs[role] for s in active]), [s.rng for s in active],
-                        None if offsets[0] is None else np.stack(offsets))
+                        None if offsets[0] is None else np.stack(offsets),
+                        crit if live.spec.critic_dim else None)
 
     @staticmethod
     def _to_batch(segments: list[list[tuple]], live: TorchPolicy) -> TrajectoryBatch:
@@ -391,15 +397,19 @@ class RolloutWorker:
             ends[pos - 1] = True
         truncated = np.array([r[6] for r in rows], dtype=bool)
         boot = np.zeros(len(rows), dtype=np.float32)
+        privileged = bool(live.spec.critic_dim)
         if truncated.any():
-            boot[truncated] = live.value(np.stack([r[7] for r, t in zip(rows, truncated, strict=True) if t]))
+            cut = [r for r, t in zip(rows, truncated, strict=True) if t]
+            boot[truncated] = live.value(np.stack([r[7] for r in cut]),
+                                         np.stack([r[11] for r in cut]) if privileged else None)
         return TrajectoryBatch(
             obs=np.stack([r[0] for r in rows]), actions=np.array([r[1] for r in rows]),
             logp=np.array([r[2] for r in rows]), values=np.array([r[3] for r in rows]),
             rewards=np.array([r[4] for r in rows]), dones=np.array([r[5] for r in rows]),
             truncated=truncated, segment_ends=ends, bootstrap_values=boot,
             mask=np.array([r[8] for r in rows], dtype=bool),
-            logit_offsets=None if rows[0][9] is None else np.stack([r[9] for r in rows]))
+            logit_offsets=None if rows[0][9] is None else np.stack([r[9] for r in rows]),
+            critic_obs=np.stack([r[10] for r in rows]) if privileged else None)
 
     # ------------------------------------------------------------------ evaluation matches
     def evaluate(self, req: EvalRequest) -> EvalResult:

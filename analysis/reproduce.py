@@ -456,6 +456,7 @@ LEAGUE_SHOOTER_VS = ("A", "D", "E", "F")
 def _league_cells(cfg: RunConfig, pool: Any, shooter: Any, run: str, episodes: int, workers: int,
                   lp: dict[str, Any], t0: float, dagger: str | None = None) -> None:
     """Play the cells of :func:`league_protocols` into ``lp["keeper"]`` and ``lp["shooter"]``."""
+    from actors.env import CRITIC_STATE_DIM
     from league.evaluate import evaluate
     from league.workers import make_rollout_group
     from learners.model import policy_spec
@@ -468,7 +469,7 @@ def _league_cells(cfg: RunConfig, pool: Any, shooter: Any, run: str, episodes: i
             _status(f"league keeper vs {ini}: save rate {lp['keeper'][ini]['save_rate']['value']:.3f}", t0)
     finally:
         group.close()
-    spec = policy_spec("initiator", tuple(shooter.info.obs_shape), cfg.env, cfg.learner)
+    spec = policy_spec("initiator", tuple(shooter.info.obs_shape), cfg.env, cfg.learner, CRITIC_STATE_DIM)
     learned = {"league": (spec.to_json(), dict(shooter.weights))}
     played = [resp for resp in LEAGUE_SHOOTER_VS if resp != "F" or dagger]
     jobs = [j for resp in played

@@ -238,6 +238,10 @@ class LearnerConfig:
         "categorical", "the responder's action head: categorical (one logit per action) or hazard (a commitment "
         "rate per second and a side choice, neutral in continuous time: learners.model; needs "
         "env.wait_action keep)")
+    critic: Literal["history", "privileged"] = _f(
+        "history", "what the critic reads: history (the policy's own observation history) or privileged (the "
+        "history plus the simulator's current state, both roles' undelayed frames: an asymmetric actor-critic; "
+        "the actor and the exported bundles still see only the history)")
     placement: Literal["driver", "actor"] = _f(
         "driver", "where the two PPO learners run: driver (in the league process) or actor (one Ray actor per "
         "role, fed trajectory chunks straight from the workers; with --local they stay in-process)")

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from actors.env import INIT_FRAME_DIM, RESP_FRAME_BASE_DIM
+from actors.env import CRITIC_STATE_DIM, INIT_FRAME_DIM, RESP_FRAME_BASE_DIM
 from actors.rollout import ROLES, Mixture
 from actors.workers import WorkerFailure, WorkerGroup
 from common.cli import OneLineParser
@@ -71,7 +71,7 @@ def policy_specs(cfg: RunConfig) -> dict[str, PolicySpec]:
     h, k = cfg.env.timing.history_len, cfg.env.pitch.num_regions
     resp_dim = RESP_FRAME_BASE_DIM + (k if cfg.env.estimator else 0)
     shapes = {"initiator": (h, INIT_FRAME_DIM), "responder": (h, resp_dim)}
-    return {role: policy_spec(role, shapes[role], cfg.env, cfg.learner) for role in ROLES}
+    return {role: policy_spec(role, shapes[role], cfg.env, cfg.learner, CRITIC_STATE_DIM) for role in ROLES}
 
 
 def new_run_dir(path: str | None) -> Path:

@@ -10,7 +10,8 @@ One update on a batch (``cfg`` is a :class:`configs.schema.LearnerConfig`):
    are unchanged, and the value loss and its clip are then computed on ``(R − μ)/σ``: ``value_clip`` is a
    fraction of the return std, whatever the reward scale (±5 here).
 3. Observations normalised with the *current* running statistics — the ones shipped in the weights the
-   workers acted with — so the importance ratio starts at 1 for on-policy data.
+   workers acted with — so the importance ratio starts at 1 for on-policy data. A privileged critic's state
+   (``batch.critic_obs``, ``PolicySpec.critic_dim`` > 0) has running statistics of its own, kept the same way.
 4. ``epochs`` passes over ``minibatches`` random minibatches (permutations drawn from the learner's own
    ``torch.Generator``), each one Adam step on
    ``L = L_clip + value_coef · L_V − c_H · H`` with
@@ -22,7 +23,7 @@ One update on a batch (``cfg`` is a :class:`configs.schema.LearnerConfig`):
    Log-probabilities include the batch's ``logit_offsets``: with ``explore_logit_std`` > 0 the workers add a
    random offset per episode and action to the logits (temporally consistent exploration, decaying to 0 over
    the run, :func:`scheduled_exploration`), and the ratio is taken under that same distribution.
-5. The observation statistics absorb the batch, the learning rate follows the schedule, version += 1.
+5. The observation (and critic-state) statistics absorb the batch, the learning rate follows the schedule, version += 1.
 
 Determinism: the model init and the minibatch permutations come from generators seeded by ``seed``, and
 nothing else in an update draws random numbers, so two learners with the same seed fed the same batches
@@ -48,6 +49,7 @@ from learners.storage import TrajectoryBatch, compute_gae
 _MODEL_PREFIX = "model."
 _NORM_PREFIX = "obs_norm."
 _VALUE_PREFIX = "value_norm."
+_CRITIC_PREFIX = "critic_norm."
 
 
 def scheduled_lr(cfg: LearnerConfig, update_index: int, total_updates: int) -> float:
@@ -130,6 +132,7 @@ class PPOLearner(Learner):
                                           eps=1e-5)
         self.normalizer = RunningNormalizer((spec.obs_shape[1],))
         self.returns = RunningNormalizer((1,))
+        self.critic_norm = RunningNormalizer((spec.critic_dim,)) if spec.critic_dim else None
         self.generator = torch.Generator().manual_seed(self.seed + 1)
         self.version = 0
         self.num_updates = 0
@@ -157,6 +160,9 @@ class PPOLearner(Learner):
             raise ValueError(f"PPOLearner.update: batch obs shape {batch.obs_shape} != spec {self.spec.obs_shape}")
         if batch.actions.min() < 0 or batch.actions.max() >= self.spec.n_actions:
             raise ValueError(f"PPOLearner.update: actions outside [0, {self.spec.n_actions})")
+        if batch.critic_obs.shape[1] != self.spec.critic_dim:
+            raise ValueError(f"PPOLearner.update: batch critic state width {batch.critic_obs.shape[1]} != spec "
+                             f"critic_dim {self.spec.critic_dim}")
 
         advantages, returns = compute_gae(batch, cfg.gamma, cfg.gae_lambda)
         lr = scheduled_lr(cfg, self.num_updates, self.total_updates)
@@ -174,6 +180,10 @@ class PPOLearner(Learner):
         ret = torch.from_numpy((returns - mu) / sd).to(dev)
         mask = torch.from_numpy(batch.mask).to(dev)
         offsets = torch.from_numpy(batch.logit_offsets).to(dev) if batch.logit_offsets.shape[1] else None
+        crit = None
+        if self.critic_norm is not None:
+            crit_np = self.critic_norm.normalize(batch.critic_obs) if cfg.normalize_obs else batch.critic_obs
+            crit = torch.from_numpy(crit_np).to(dev)
         acting = int(batch.mask.sum())
         adv = torch.from_numpy(advantages).to(dev)
         if cfg.normalize_adv and acting > 1:
@@ -192,7 +202,8 @@ class PPOLearner(Learner):
             perm = torch.randperm(n, generator=self.generator).to(dev)
             for idx in torch.tensor_split(perm, min(cfg.minibatches, n)):
                 logp, entropy, value = self.model.evaluate(obs[idx], actions[idx],
-                                                           None if offsets is None else offsets[idx])
+                                                           None if offsets is None else offsets[idx],
+                                                           None if crit is None else crit[idx])
                 w = weight[idx]
                 log_ratio = logp - old_logp[idx]
                 ratio = log_ratio.exp()
@@ -222,6 +233,8 @@ class PPOLearner(Learner):
 
         if cfg.normalize_obs:
             self.normalizer.update(batch.obs)
+            if self.critic_norm is not None:
+                self.critic_norm.update(batch.critic_obs)
         self.num_updates += 1
         self.version += 1
 
@@ -242,6 +255,8 @@ class PPOLearner(Learner):
         tensors = {_MODEL_PREFIX + k: v.detach().cpu().numpy() for k, v in self.model.state_dict().items()}
         if self.cfg.normalize_obs:
             tensors.update({_NORM_PREFIX + k: v for k, v in self.normalizer.state_dict().items()})
+            if self.critic_norm is not None:
+                tensors.update({_CRITIC_PREFIX + k: v for k, v in self.critic_norm.state_dict().items()})
         if self.cfg.value_norm:
             tensors.update({_VALUE_PREFIX + k: v for k, v in self.returns.state_dict().items()})
         return Weights(version=self.version, tensors=tensors)
@@ -252,6 +267,9 @@ class PPOLearner(Learner):
         norm = weights_to_model(self.model, weights)
         if self.cfg.normalize_obs and norm is not None:
             self.normalizer.load_state_dict(norm.state_dict())
+        crit = _normalizer(weights, _CRITIC_PREFIX)
+        if self.critic_norm is not None and self.cfg.normalize_obs and crit is not None:
+            self.critic_norm.load_state_dict(crit.state_dict())
         returns = _normalizer(weights, _VALUE_PREFIX)
         if self.cfg.value_norm and returns is not None:
             self.returns.load_state_dict(returns.state_dict())
@@ -266,6 +284,7 @@ class PPOLearner(Learner):
             "optimizer": _to_cpu(self.optimizer.state_dict()),
             "normalizer": self.normalizer.state_dict(),
             "returns": self.returns.state_dict(),
+            **({"critic_norm": self.critic_norm.state_dict()} if self.critic_norm is not None else {}),
             "generator": self.generator.get_state(),
         }
 
@@ -276,6 +295,8 @@ class PPOLearner(Learner):
         self.optimizer.load_state_dict(state["optimizer"])
         self.normalizer.load_state_dict(state["normalizer"])
         self.returns.load_state_dict(state["returns"])
+        if self.critic_norm is not None:
+            self.critic_norm.load_state_dict(state["critic_norm"])
         self.generator.set_state(state["generator"])
         self.version = int(state["version"])
         self.num_updates = int(state["num_updates"])
@@ -297,7 +318,9 @@ class TorchPolicy(GamePolicy):
     ``deterministic=True`` takes the most probable action (evaluation); otherwise actions are sampled from the
     Categorical with the caller's numpy generator(s): one generator for the whole batch, or one per row (one
     random stream per env slot, so a row's actions do not depend on which rows share its batch).
-    ``value`` is in return units (the critic's output through the value statistics the weights carry).
+    ``value`` is in return units (the critic's output through the value statistics the weights carry). A
+    privileged critic (``spec.critic_dim`` > 0) needs ``critic_obs`` [B, C]; without it ``act`` returns NaN
+    values (matches and evaluation never read them) and ``value`` refuses.
     """
 
     def __init__(self, spec: PolicySpec, weights: Weights, deterministic: bool = False) -> None:
@@ -307,6 +330,7 @@ class TorchPolicy(GamePolicy):
         self.model.eval()
         self.normalizer: RunningNormalizer | None = None
         self.value_mu, self.value_sd = 0.0, 1.0
+        self.critic_norm: RunningNormalizer | None = None
         self.version = -1
         self.load(weights)
 
@@ -314,6 +338,7 @@ class TorchPolicy(GamePolicy):
         """Swap in a new snapshot (any version)."""
         self.normalizer = weights_to_model(self.model, weights)
         self.value_mu, self.value_sd = value_scale(_normalizer(weights, _VALUE_PREFIX))
+        self.critic_norm = _normalizer(weights, _CRITIC_PREFIX)
         self.version = weights.version
 
     def _prepare(self, obs_history: np.ndarray) -> torch.Tensor:
@@ -335,17 +360,31 @@ class TorchPolicy(GamePolicy):
         """π(· | h) as float32 [B, n_actions]."""
         return np.exp(self.log_probs(obs_history))
 
-    def value(self, obs_history: np.ndarray) -> np.ndarray:
-        """V(h) in return units as float32 [B] (for bootstrapping cut segments)."""
+    def _critic(self, critic_obs: np.ndarray | None) -> torch.Tensor | None:
+        if critic_obs is None or not self.spec.critic_dim:
+            return None
+        c = np.asarray(critic_obs, dtype=np.float32)
+        if c.ndim != 2 or c.shape[1] != self.spec.critic_dim:
+            raise ValueError(f"TorchPolicy expects critic_obs [B, {self.spec.critic_dim}], got {c.shape}")
+        if self.critic_norm is not None:
+            c = self.critic_norm.normalize(c)
+        return torch.from_numpy(np.ascontiguousarray(c))
+
+    def value(self, obs_history: np.ndarray, critic_obs: np.ndarray | None = None) -> np.ndarray:
+        """V(h) (V(h, s) with a privileged critic) in return units as float32 [B] (for bootstrapping)."""
+        if self.spec.critic_dim and critic_obs is None:
+            raise ValueError("TorchPolicy.value: this policy's critic reads the simulator state (critic_obs)")
         with torch.inference_mode():
-            v = self.model.value(self._prepare(obs_history)).numpy()
+            v = self.model.value(self._prepare(obs_history), self._critic(critic_obs)).numpy()
         return (v * self.value_sd + self.value_mu).astype(np.float32)
 
     def act(self, obs_history: np.ndarray, rng: np.random.Generator | Sequence[np.random.Generator],
-            logit_offsets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Sample actions; ``logit_offsets`` [B, n_actions] are added to the logits first (exploration)."""
+            logit_offsets: np.ndarray | None = None, critic_obs: np.ndarray | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sample actions; ``logit_offsets`` [B, n_actions] are added to the logits first (exploration);
+        ``critic_obs`` [B, C] is what a privileged critic reads for the values."""
         with torch.inference_mode():
-            logits, value = self.model(self._prepare(obs_history))
+            logits, value = self.model(self._prepare(obs_history), self._critic(critic_obs))
             if logit_offsets is not None:
                 logits = logits + torch.from_numpy(np.asarray(logit_offsets, dtype=np.float32))
             logp_all = torch.log_softmax(logits, dim=-1).numpy()

@@ -52,6 +52,8 @@ class TrajectoryBatch:
       the policy loss.
     - ``logit_offsets`` float32 [N, A]: exploration offsets the behaviour policy added to its logits
       (default: none, a [N, 0] array).
+    - ``critic_obs`` float32 [N, C]: the privileged state the critic reads beside the history
+      (``learner.critic: privileged``; default: none, a [N, 0] array). The actor never sees it.
     """
 
     obs: np.ndarray
@@ -65,6 +67,7 @@ class TrajectoryBatch:
     bootstrap_values: np.ndarray
     mask: np.ndarray | None = None
     logit_offsets: np.ndarray | None = None
+    critic_obs: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         obs = np.ascontiguousarray(self.obs, dtype=np.float32)
@@ -89,6 +92,11 @@ class TrajectoryBatch:
         if off.ndim != 2 or off.shape[0] != n:
             raise ValueError(f"TrajectoryBatch.logit_offsets must be [{n}, n_actions], got {off.shape}")
         object.__setattr__(self, "logit_offsets", off)
+        crit = np.zeros((n, 0), np.float32) if self.critic_obs is None else self.critic_obs
+        crit = np.ascontiguousarray(crit, dtype=np.float32)
+        if crit.ndim != 2 or crit.shape[0] != n:
+            raise ValueError(f"TrajectoryBatch.critic_obs must be [{n}, critic_dim], got {crit.shape}")
+        object.__setattr__(self, "critic_obs", crit)
         for name in _BOOL_FIELDS:
             arr = np.ascontiguousarray(getattr(self, name))
             if arr.shape != (n,):
@@ -124,6 +132,8 @@ class TrajectoryBatch:
                    for c in chunks]
         if any(c.logit_offsets.shape[1] not in (0, width) for c in chunks):
             raise ValueError("TrajectoryBatch.concatenate: chunks disagree on the logit-offset width")
+        if len({c.critic_obs.shape[1] for c in chunks}) != 1:
+            raise ValueError("TrajectoryBatch.concatenate: chunks disagree on the critic-state width")
         data = {f.name: np.concatenate([getattr(c, f.name) for c in chunks]) for f in fields(cls)
                 if f.name != "logit_offsets"}
         return cls(**data, logit_offsets=np.concatenate(offsets))

@@ -146,3 +146,30 @@ def test_a_learning_opponent_must_be_one_learned_policy():
     with pytest.raises(ValueError, match="one learned policy"):
         worker.collect(CollectRequest("initiator", 1, seed=7, live=_policy(worker, "initiator", 1),
                                       opponents=two, opponent_learns=True))
+
+
+def test_a_privileged_critic_reads_the_simulator_state_and_leaves_the_actions_alone():
+    """learner.critic privileged: the batch carries each decision's simulator state (with the aim in force,
+    which the shooter's own delayed frames may not show yet), the values are the critic's on it, and the
+    actions are those of the same actor with a history critic."""
+    from actors.env import CRITIC_STATE_DIM, INIT_FRAME_DIM
+    from learners.ppo import TorchPolicy
+
+    out = {}
+    for critic in ("history", "privileged"):
+        cfg = _cfg([f"learner.critic={critic}"])
+        worker = RolloutWorker(cfg.env, cfg.learner, num_envs=2)
+        head, batch = worker.collect(_request(worker, episodes=3))
+        out[critic] = (worker, batch)
+    (_, plain), (worker, priv) = out["history"], out["privileged"]
+    assert plain.critic_obs.shape == (len(plain), 0) and priv.critic_obs.shape == (len(priv), CRITIC_STATE_DIM)
+    np.testing.assert_array_equal(plain.actions, priv.actions)
+    np.testing.assert_array_equal(plain.logp, priv.logp)
+    live = TorchPolicy(worker.specs["initiator"], _request(worker).live.weights.get())
+    np.testing.assert_allclose(priv.values, live.value(priv.obs, priv.critic_obs), atol=1e-6)
+    assert not np.allclose(priv.values, plain.values)
+    centers = np.asarray(worker.cfg.pitch.region_centers)
+    first = slice(0, int(np.flatnonzero(priv.segment_ends)[0]) + 1)
+    aim_in_force = priv.critic_obs[first][1:, INIT_FRAME_DIM - 2]
+    acted = priv.mask[first][:-1]
+    np.testing.assert_allclose(aim_in_force[acted], centers[priv.actions[first][:-1][acted]])

@@ -83,10 +83,12 @@ def test_self_play_episodes_train_both_roles_and_count_once(tmp_path):
         assert all(a > b for a, b in zip(steps[d], steps[plain], strict=True)), (role, steps)
 
 
-def test_split_run_is_bitwise_identical(tmp_path):
+@pytest.mark.parametrize("critic", ["history", "privileged"])
+def test_split_run_is_bitwise_identical(tmp_path, critic):
     a, b = tmp_path / "a", tmp_path / "b"
-    assert run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(a), *FAST).returncode == 0
-    p1 = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(b), "--stop-after", "1", *FAST)
+    fast = [*FAST, f"learner.critic={critic}"]
+    assert run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(a), *fast).returncode == 0
+    p1 = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(b), "--stop-after", "1", *fast)
     assert p1.returncode == 0, p1.stderr
     p2 = run("--resume", str(b), "--local")
     assert p2.returncode == 0, p2.stderr
@@ -101,6 +103,8 @@ def test_split_run_is_bitwise_identical(tmp_path):
     lb = [json.loads(s) for s in (b / "metrics.jsonl").read_text().splitlines()]
     assert [x["iteration"] for x in lb] == [1, 2, 3]
     assert [x["initiator/policy_loss"] for x in la] == [x["initiator/policy_loss"] for x in lb]
+    if critic == "privileged":                     # the critic state's statistics are checkpointed too
+        assert any("critic_norm" in k for k in sa)
 
 
 def test_unknown_key_exits_2(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import io
 
 import numpy as np
 import pytest
@@ -353,3 +354,74 @@ def test_a_learner_started_from_trained_weights_acts_as_they_do_and_keeps_its_ow
     np.testing.assert_allclose(TorchPolicy(SPEC, fresh.weights()).value(obs),
                                TorchPolicy(SPEC, trained.weights()).value(obs), atol=1e-5)
     assert fresh.version == 1 and fresh.num_updates == 0 and not fresh.optimizer.state
+
+
+# ---------------------------------------------------------------------------------- privileged critic
+PRIV = dataclasses.replace(SPEC, critic_dim=2)
+
+
+def hidden_state_batch(policy: TorchPolicy, rng: np.random.Generator, n: int = 128) -> TrajectoryBatch:
+    """One-step episodes whose reward is set by a hidden state the policy cannot see (the critic state's
+    first feature), the observations pure noise: only a critic that reads the state can predict the return."""
+    obs = rng.normal(size=(n, *SPEC.obs_shape)).astype(np.float32)
+    state = (rng.normal(size=(n, 2)) * 2.0 + 3.0).astype(np.float32)
+    actions, logp, values = policy.act(obs, rng, critic_obs=state if policy.spec.critic_dim else None)
+    return TrajectoryBatch(obs=obs, actions=actions, logp=logp, values=values,
+                           rewards=np.where(state[:, 0] > 3.0, 5.0, -5.0).astype(np.float32),
+                           dones=np.ones(n, bool), truncated=np.zeros(n, bool), segment_ends=np.ones(n, bool),
+                           bootstrap_values=np.zeros(n, np.float32),
+                           critic_obs=state if policy.spec.critic_dim else None)
+
+
+def test_a_privileged_critic_predicts_returns_from_the_state_the_actor_cannot_see():
+    torch.set_num_threads(1)
+    ev = {}
+    for name, spec in (("history", SPEC), ("privileged", PRIV)):
+        learner = PPOLearner(spec, CFG, total_updates=40, seed=0)
+        rng = np.random.default_rng(3)
+        policy = TorchPolicy(spec, learner.weights())
+        for _ in range(40):
+            policy.load(learner.weights())
+            metrics = learner.update(hidden_state_batch(policy, rng))
+        ev[name] = metrics["explained_variance"]
+    assert ev["history"] < 0.2 and ev["privileged"] > 0.6, ev
+    # the critic state travels with the weights: an acting policy normalises it as the learner did
+    w = learner.weights()
+    assert {"critic_norm.mean", "critic_norm.var", "critic_norm.count"} <= set(w.tensors)
+
+
+def test_the_actor_of_a_privileged_policy_does_not_read_the_critic_state():
+    rng = np.random.default_rng(0)
+    learner = PPOLearner(PRIV, CFG, total_updates=1, seed=4)
+    plain = PPOLearner(SPEC, CFG, total_updates=1, seed=4)
+    pol, ref = TorchPolicy(PRIV, learner.weights()), TorchPolicy(SPEC, plain.weights())
+    obs = rng.normal(size=(5, *SPEC.obs_shape)).astype(np.float32)
+    np.testing.assert_array_equal(pol.log_probs(obs), ref.log_probs(obs))        # same actor init, same seed
+    s1, s2 = rng.normal(size=(5, 2)), rng.normal(size=(5, 2)) + 4.0
+    a1 = pol.act(obs, [np.random.default_rng(i) for i in range(5)], critic_obs=s1)
+    a2 = pol.act(obs, [np.random.default_rng(i) for i in range(5)], critic_obs=s2)
+    np.testing.assert_array_equal(a1[0], a2[0])
+    np.testing.assert_array_equal(a1[1], a2[1])
+    assert not np.allclose(a1[2], a2[2])                                          # the values do read it
+    assert np.isnan(pol.act(obs, np.random.default_rng(0))[2]).all()              # no state: no value
+    with pytest.raises(ValueError, match="critic_obs"):
+        pol.value(obs)
+
+
+def test_privileged_learner_refuses_a_batch_without_the_critic_state_and_resumes_exactly():
+    rng = np.random.default_rng(1)
+    learner = PPOLearner(PRIV, CFG, total_updates=4, seed=0)
+    batch = hidden_state_batch(TorchPolicy(PRIV, learner.weights()), rng)
+    with pytest.raises(ValueError, match="critic state width"):
+        learner.update(dataclasses.replace(batch, critic_obs=None))
+    learner.update(batch)
+    twin = PPOLearner(PRIV, CFG, total_updates=4, seed=9)
+    saved = io.BytesIO()                                     # through bytes, as a checkpoint file holds it
+    torch.save(learner.state_dict(), saved)
+    saved.seek(0)
+    twin.load_state_dict(torch.load(saved, weights_only=False))
+    nxt = hidden_state_batch(TorchPolicy(PRIV, learner.weights()), rng)
+    learner.update(nxt)
+    twin.update(nxt)
+    for k, v in learner.weights().tensors.items():
+        np.testing.assert_array_equal(v, twin.weights().tensors[k], err_msg=k)
