@@ -288,6 +288,10 @@ class LeagueConfig:
     checkpoint_every: int = _f(1, "write a checkpoint every N iterations")
     episodes_per_iter: int = _f(16, "training episodes per role per iteration, split over the workers "
                                 "(each worker streams its share as one chunk of whole episodes)")
+    responder_episodes_per_iter: int | None = _f(
+        None, "training episodes of the responder per iteration, when they should differ from the initiator's "
+              "episodes_per_iter (null: episodes_per_iter for both); e.g. 48 with episodes_per_iter 16 spends the "
+              "same simulation on a keeper that learns against a shooter that changes more slowly")
     self_play_episodes: int = _f(0, "episodes per iteration of the live learners against each other (zero-sum "
                                     "self-play), split over the workers; both learners train on each, beside "
                                     "their episodes_per_iter against the meta-strategy")
@@ -315,6 +319,8 @@ class LeagueConfig:
         check(self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1")
         check(self.record_eval >= 0, "record_eval", "must be >= 0")
         check(self.episodes_per_iter >= 1, "episodes_per_iter", "must be >= 1")
+        check(self.responder_episodes_per_iter is None or self.responder_episodes_per_iter >= 1,
+              "responder_episodes_per_iter", "must be >= 1 (or null)")
         check(self.self_play_episodes >= 0, "self_play_episodes", "must be >= 0")
         check(self.keep_checkpoints >= 1, "keep_checkpoints", "must be >= 1")
         check(0 < self.max_cell_halfwidth <= 1, "max_cell_halfwidth", "must be in (0, 1]")
@@ -323,6 +329,12 @@ class LeagueConfig:
         check(self.exploit_iterations >= 0, "exploit_iterations", "must be >= 0")
         check(self.exploit_episodes >= 1, "exploit_episodes", "must be >= 1")
         check(self.exploit_init in ("fresh", "latest"), "exploit_init", "must be 'fresh' or 'latest'")
+
+    def episodes_of(self, role: str) -> int:
+        """Training episodes of ``role`` per iteration against the meta-strategy."""
+        if role == "responder" and self.responder_episodes_per_iter is not None:
+            return self.responder_episodes_per_iter
+        return self.episodes_per_iter
 
 
 @dataclass(frozen=True)

@@ -140,11 +140,11 @@ def _shares(episodes: int, workers: int) -> list[int]:
 
 
 def train_iteration(group: WorkerGroup, learners: Mapping[str, LearnerHandle], opponents: Mapping[str, Mixture],
-                    episodes: int, seed: Sequence[int], progress: Any = None,
+                    episodes: int | Mapping[str, int], seed: Sequence[int], progress: Any = None,
                     names: Mapping[str, str] | None = None, explore_std: float = 0.0, self_play: int = 0
                     ) -> tuple[dict[str, RoleResult], float]:
-    """One learner iteration of every role in ``learners``: collect ``episodes`` whole episodes against the
-    role's ``opponents`` (split over the workers, one request per worker and role) and ``self_play``
+    """One learner iteration of every role in ``learners``: collect ``episodes`` whole episodes (or
+    ``episodes[role]``) against the role's ``opponents`` (split over the workers, one request per worker and role) and ``self_play``
     episodes of the live learners against each other (both roles learn from each of those), then one PPO
     update per role on its batches (the updates run at the same time when the learners are actors).
     ``seed`` parts and the role and worker index seed each request; ``names`` name the learners for the
@@ -158,9 +158,10 @@ def train_iteration(group: WorkerGroup, learners: Mapping[str, LearnerHandle], o
     lives = {role: learner_policy(role, learners[role], names.get(role, "live")) for role in ROLES if role in learners}
     reqs: list[CollectRequest] = []
     for r, role in enumerate(ROLES):
-        if role not in learners or episodes == 0:
+        n_role = episodes[role] if isinstance(episodes, Mapping) else episodes
+        if role not in learners or n_role == 0:
             continue
-        for i, n in enumerate(_shares(episodes, w)):
+        for i, n in enumerate(_shares(n_role, w)):
             if n > 0:
                 reqs.append(CollectRequest(role=role, episodes=n, seed=derive_seed(*seed, r, i), live=lives[role],
                                            opponents=opponents[role], explore_std=explore_std))
@@ -219,14 +220,15 @@ class LeagueTrainer:
         opponents = {role: self.policies.mixture(other(role), getattr(meta_strategy, other(role))) for role in ROLES}
         explore = scheduled_exploration(self.cfg.learner, iteration - 1, self.cfg.league.iterations)
         league = self.cfg.league
-        results, collect_s = train_iteration(self.group, self.learners, opponents, league.episodes_per_iter,
+        per_role = {role: league.episodes_of(role) for role in ROLES}
+        results, collect_s = train_iteration(self.group, self.learners, opponents, per_role,
                                              (self.cfg.seed, 2, iteration), self.progress, explore_std=explore,
                                              self_play=league.self_play_episodes)
         rep = IterationReport(collect_s=collect_s, update_s=time.perf_counter() - t0 - collect_s)
         rep.learner = {role: res.metrics for role, res in results.items() if res.metrics}
         heads = unique_heads(results)
         eps = [e for h in heads for e in h.episodes]
-        planned = league.episodes_per_iter * len(ROLES) + league.self_play_episodes
+        planned = sum(per_role.values()) + league.self_play_episodes
         rep.lost_episodes = planned - len(eps)          # a lost self-play request counts once, not per role
         rep.episodes = len(eps)
         rep.env_steps = sum(h.sim_steps for h in heads)

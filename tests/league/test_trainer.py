@@ -85,3 +85,22 @@ def test_a_role_part_fetches_its_roles_batch():
     from actors.workers import Stored
 
     assert RolePart(Stored(value={"initiator": 1, "responder": 2}), "responder").get() == 2
+
+
+def test_each_role_may_train_on_its_own_number_of_episodes():
+    """``episodes`` per role (league.responder_episodes_per_iter): the initiator's requests, seeds included,
+    are those of the same count for both roles; only the responder's share changes."""
+    from configs.schema import LeagueConfig
+
+    cfg = LeagueConfig(episodes_per_iter=3, responder_episodes_per_iter=8)
+    assert (cfg.episodes_of("initiator"), cfg.episodes_of("responder")) == (3, 8)
+    assert LeagueConfig(episodes_per_iter=3).episodes_of("responder") == 3
+    runs = {}
+    for episodes in (3, {"initiator": 3, "responder": 8}):
+        group = _Group(lose=set())
+        learners = {"initiator": _Learner(), "responder": _Learner()}
+        train_iteration(group, learners, {"initiator": None, "responder": None}, episodes=episodes, seed=(0, 2, 1))
+        runs[str(episodes)] = [(r.role, r.episodes, r.seed) for r in group.requests]
+    same, split = runs["3"], runs[str({"initiator": 3, "responder": 8})]
+    assert [x for x in split if x[0] == "initiator"] == [x for x in same if x[0] == "initiator"]
+    assert [n for role, n, _ in split if role == "responder"] == [4, 4]
