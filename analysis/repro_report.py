@@ -91,7 +91,9 @@ def league_table_sentence(t: dict[str, Any]) -> str:
         return head + (" The league's keeper has not learned to wait and read: with p̃C at 0 in every run the ceiling "
                        "μ̄ sits at its uniform bound 1/K, so the posterior says what the learned keeper does (its "
                        "deferral is worth nothing), not what the body allows (DIC-Map's interventional p_C).")
-    waited = ("Where the learned keeper waited it mostly read the side and saved" if 2 * kc >= ready else
+    share = kc / ready
+    waited = ("Where the learned keeper waited it mostly read the side and saved" if share >= 0.6 else
+              "Where the learned keeper waited it saved about as often as not" if share >= 0.4 else
               "Even where the learned keeper waited it seldom saved")
     return head + (f" {waited}; these cells say what the learned keeper does (how often it waits, issue 10) rather "
                    "than what the body allows (DIC-Map's interventional p_C).")

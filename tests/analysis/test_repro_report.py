@@ -185,6 +185,8 @@ def test_league_sentence_says_whether_the_keeper_saved_from_its_ready_stance():
     assert "saving 5/6 from there" in waited and "uniform bound" not in waited and "mostly read" in waited
     seldom = rr.league_table_sentence({**base, "runs": {"v1": {"pC": "1/6"}}})
     assert "seldom saved" in seldom and "mostly" not in seldom
+    half = rr.league_table_sentence({**base, "runs": {"v1": {"pC": "3/6"}}})
+    assert "about as often as not" in half and "seldom" not in half and "mostly" not in half
 
 
 def test_the_lateral_prediction_error_line_gives_our_numbers_or_says_why_there_are_none():
