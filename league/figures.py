@@ -202,6 +202,49 @@ def payoff_figure(payoff: Mapping[str, Any], out_png: str | os.PathLike[str],
     return _save(fig, out_png)
 
 
+def capability_figure(result: Mapping[str, Any], out_png: str | os.PathLike[str]) -> Path:
+    """A capability curve (``python -m league.evaluate RUN --responder all ...``): (a) the save rate of each
+    swept member against the fixed opponent, with its Jeffreys 95 % interval, against the member's learner
+    iteration; (b) the share of those episodes in which the keeper was still in its ready stance at contact
+    (p̃C's count over all episodes) and its save rate from there. Written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    rows = list(result["curve"])
+    x = np.array([r["learner_iteration"] for r in rows], dtype=float)
+    v, lo, hi = (np.array([math.nan if r["save_rate"][k] is None else r["save_rate"][k] for r in rows], dtype=float)
+                 for k in ("value", "lo", "hi"))
+    n = np.array([r["save_rate"]["n"] for r in rows], dtype=float)
+    ready = np.array([r["coverage_cells"]["pC"]["n"] for r in rows], dtype=float)
+    ready_saved = np.array([r["coverage_cells"]["pC"]["k"] for r in rows], dtype=float)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+    other = "initiator" if result["swept"] == "responder" else "responder"
+    ax = axes[0]
+    # a Jeffreys interval need not contain the point rate (k = 0 has lo > 0): bars from the point, clipped at 0
+    ax.errorbar(x, v, yerr=[np.clip(v - lo, 0, None), np.clip(hi - v, 0, None)], fmt="o-", color="tab:blue",
+                capsize=3)
+    ax.fill_between(x, lo, hi, color="tab:blue", alpha=0.12, linewidth=0)
+    ax.set_title(f"(a) save rate of each {result['swept']} member vs {other} {result[other]}", loc="left", fontsize=10)
+    ax.set_xlabel("learner iteration of the member", fontsize=9)
+    ax.set_ylabel(f"save rate ({int(n.max()) if len(n) else 0} episodes, 95 % interval)", fontsize=9)
+    ax.set_ylim(0, 1)
+    ax.grid(True, alpha=0.3)
+    ax = axes[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ax.plot(x, ready / n, "s-", color="tab:green", label="ready at contact (share of episodes)")
+        ax.plot(x, np.where(ready > 0, ready_saved / ready, np.nan), "^--", color="tab:orange",
+                label="saved when ready (p̃C)")
+    ax.set_title("(b) the keeper's body at contact", loc="left", fontsize=10)
+    ax.set_xlabel("learner iteration of the member", fontsize=9)
+    ax.set_ylim(0, 1)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, frameon=False)
+    fig.suptitle(f"Capability curve: {result['run_dir']} (seed {result['seed']})", fontsize=11)
+    return _save(fig, out_png)
+
+
 def _save(fig: Any, out_png: str | os.PathLike[str]) -> Path:
     import matplotlib.pyplot as plt
 
@@ -255,7 +298,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["FIGURES_DIR", "PANELS", "PAYOFF_PNG", "TRAINING_DYNAMICS_PNG", "load_metrics", "main", "payoff_figure",
+__all__ = ["FIGURES_DIR", "PANELS", "PAYOFF_PNG", "TRAINING_DYNAMICS_PNG", "capability_figure", "load_metrics", "main",
+           "payoff_figure",
            "rate_series", "series", "training_dynamics_figure"]
 
 if __name__ == "__main__":

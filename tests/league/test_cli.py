@@ -42,7 +42,31 @@ def test_evaluate_prints_the_save_rate_with_its_interval(run_dir, responder, ini
     assert json.loads(again.stdout) == out                       # same seed, same episodes
 
 
+def test_evaluate_all_sweeps_every_member_and_draws_the_curve(run_dir, tmp_path):
+    """--responder all: one row per pool member, each equal to that member evaluated alone (same episodes);
+    the PNG is written once and never overwritten."""
+    fig = tmp_path / "curve.png"
+    proc = _run("league.evaluate", str(run_dir), "--responder", "all", "--initiator", "nominal", "--episodes", "3",
+                "--seed", "1", "--local", "--json", "--figure", str(fig))
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    members = sorted(int(p.stem.split("-")[1]) for p in (run_dir / "pool").glob("responder-*.json"))
+    assert out["swept"] == "responder" and [r["member"] for r in out["curve"]] == members and len(members) > 1
+    assert [r["learner_iteration"] for r in out["curve"]] == sorted(r["learner_iteration"] for r in out["curve"])
+    one = _run("league.evaluate", str(run_dir), "--responder", str(members[-1]), "--initiator", "nominal",
+               "--episodes", "3", "--seed", "1", "--local", "--json")
+    alone = json.loads(one.stdout)
+    assert out["curve"][-1]["save_rate"] == alone["save_rate"] and out["curve"][-1]["outcomes"] == alone["outcomes"]
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    before = fig.read_bytes()
+    again = _run("league.evaluate", str(run_dir), "--responder", "all", "--episodes", "1", "--local",
+                 "--figure", str(fig))
+    assert again.returncode == 2 and "exists" in again.stderr and fig.read_bytes() == before
+
+
 @pytest.mark.parametrize("args,needle", [
+    (["--responder", "all", "--initiator", "all"], "one role at a time"),
+    (["--figure", "x.png"], "capability curve"),
     (["--responder", "99"], "--responder '99'"),
     (["--responder", "nominal"], "--responder 'nominal'"),
     (["--initiator", "sideways"], "--initiator 'sideways'"),
