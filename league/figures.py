@@ -254,6 +254,9 @@ def _save(fig: Any, out_png: str | os.PathLike[str]) -> Path:
     os.close(fd)
     try:
         fig.savefig(tmp, format="png", dpi=130)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)                # mkstemp's 0600 is not what a figure should have
         os.replace(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
