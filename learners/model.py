@@ -136,7 +136,7 @@ def policy_spec(role: Role, obs_shape: tuple[int, int], env_cfg, learner_cfg, cr
     if role == "responder" and learner_cfg.responder_head == "hazard":
         step = min(1.0, 1.0 / (env_cfg.timing.decision_hz * env_cfg.timing.max_episode_s))
     critic_dim = 0
-    if getattr(learner_cfg, "critic", "history") == "privileged":
+    if learner_cfg.critic == "privileged":
         if critic_state_dim < 1:
             raise ValueError("policy_spec: learner.critic privileged needs the env's critic state size")
         critic_dim = critic_state_dim
