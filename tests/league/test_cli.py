@@ -96,3 +96,19 @@ def test_exploit_reports_first_gains_and_intervals(run_dir):
     assert out["iterations"] == 1 and len(e["br_curves"]["initiator"]) == 1
     bad = _run("league.exploit", str(run_dir), "--iterations", "0", "--local")
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_exploit_against_a_scripted_shooter_trains_only_a_keeper(run_dir):
+    proc = _run("league.exploit", str(run_dir), "--against", "nominal", "--init", "latest", "--iterations", "2",
+                "--episodes", "4", "--local", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    b = out["best_response"]
+    assert out["init"] == "latest" and b["against"] == "nominal" and len(b["curve"]) == 2
+    # hold skills: every episode is a timeout, saved whatever the keeper does
+    assert b["save_rate"]["n"] == 4 and b["save_rate"]["k"] == 4
+    assert "exploitability" not in out
+    for args, needle in ((["--against", "lob"], "invalid choice"), (["--against", "feint"], "error:")):
+        bad = _run("league.exploit", str(run_dir), *args, "--iterations", "1", "--episodes", "2", "--local")
+        assert bad.returncode == 2 and needle in bad.stderr, bad.stderr
+        assert len(bad.stderr.strip().splitlines()) == 1
