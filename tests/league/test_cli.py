@@ -106,7 +106,7 @@ def test_exploit_against_a_scripted_shooter_trains_only_a_keeper(run_dir):
     b = out["best_response"]
     assert out["init"] == "latest" and b["against"] == "nominal" and len(b["curve"]) == 2
     # hold skills: every episode is a timeout, saved whatever the keeper does
-    assert b["save_rate"]["n"] == 4 and b["save_rate"]["k"] == 4
+    assert b["save_rate"]["n"] == 4 and b["save_rate"]["k"] == 4 and b["outcomes"]["timeout"] == 4
     assert "exploitability" not in out
     for args, needle in ((["--against", "lob"], "invalid choice"), (["--against", "feint"], "error:")):
         bad = _run("league.exploit", str(run_dir), *args, "--iterations", "1", "--episodes", "2", "--local")
