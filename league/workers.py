@@ -75,8 +75,25 @@ def _use_cluster_token() -> None:
         os.environ["RAY_AUTH_MODE"] = "token"
 
 
+def _started_cluster() -> str | None:
+    """The cluster ``auto`` joins: ``RAY_ADDRESS``, else the head that ``ray start`` recorded on this machine,
+    if it answers. Ray's own ``address="auto"`` also joins any GCS process it finds, such as the private
+    instance another job's driver started — which ends with that driver and takes this job's workers with it."""
+    env = os.environ.get("RAY_ADDRESS", "").strip()
+    if env:
+        return env
+    from ray._private.utils import read_ray_address
+
+    try:
+        recorded = (read_ray_address() or "").strip()
+    except OSError:
+        return None
+    return recorded if recorded and _answers(recorded) else None
+
+
 def connect_ray(cfg: RunConfig) -> str:
-    """Connect to the configured Ray cluster (``auto``: a running one if any, else start a local one;
+    """Connect to the configured Ray cluster (``auto``: one started with ``ray start`` if any, else start a
+    local one;
     ``local``: always a private instance, whatever else runs on this machine).
 
     Returns a one-line description. An explicit address that does not answer is a :class:`ConfigError`.
@@ -93,9 +110,10 @@ def connect_ray(cfg: RunConfig) -> str:
             raise ConfigError("workers.ray_address", f"no Ray cluster answers at {address!r}", "<run>")
         ray.init(address=address, log_to_driver=False, configure_logging=False, runtime_env=ray_runtime_env())
         return f"ray: connected to {address}"
-    if address == "auto":
+    head = _started_cluster() if address == "auto" else None
+    if head:
         try:
-            ray.init(address="auto", log_to_driver=False, configure_logging=False, runtime_env=ray_runtime_env())
+            ray.init(address=head, log_to_driver=False, configure_logging=False, runtime_env=ray_runtime_env())
             return "ray: connected to the running cluster"
         except (ConnectionError, RuntimeError, ValueError):
             pass

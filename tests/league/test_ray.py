@@ -86,6 +86,32 @@ def test_connects_to_a_running_cluster(tmp_path):
         _stop_cluster(port)
 
 
+def test_auto_starts_its_own_instance_beside_another_jobs_private_one(tmp_path):
+    """With no `ray start` cluster, a job's driver starts a private Ray that ends with the driver. A second job
+    with ``auto`` must start its own, not join that one (Ray's own ``address="auto"`` joins any GCS it finds,
+    and the second job's workers then die when the first job ends)."""
+    from league.workers import _started_cluster
+
+    env = {**os.environ, "RAY_ADDRESS": ""}
+    if _started_cluster():
+        pytest.skip("a `ray start` cluster is recorded on this machine; auto joins it by design")
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import ray, sys; ray.init(address='local', num_cpus=1, include_dashboard=False, "
+         "_node_ip_address='127.0.0.1'); print('up', flush=True); sys.stdin.read(); ray.shutdown()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        assert holder.stdout.readline().strip() == "up"
+        auto = subprocess.run([sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml",
+                               "--run-dir", str(tmp_path / "auto"), "league.iterations=1",
+                               "workers.ray_address=auto", *FAST],
+                              capture_output=True, text=True, timeout=300, env=env)
+        assert auto.returncode == 0, auto.stderr
+        assert "started a local instance" in auto.stdout and "connected" not in auto.stdout
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=60)
+
+
 def _stop_cluster(port: int) -> None:
     """Stop the cluster this test started, and only it: ``ray stop`` would kill every Ray instance on the
     machine, other people's runs included. Its processes name its GCS port on their command lines."""
