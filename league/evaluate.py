@@ -29,13 +29,13 @@ from pathlib import Path
 from typing import Any
 
 from actors.rollout import Mixture, PolicyRef
-from actors.scripted import INITIATORS, feint_decision
+from actors.scripted import INITIATORS
 from common.cli import OneLineParser
 from configs.loader import exit_on_config_error
 from configs.schema import RunConfig
 from league.metrics import episode_metrics
 from league.pool import LocalPolicyPool, PoolError
-from league.trainer import Counters, LeagueEvaluator, Policies, derive_seed
+from league.trainer import Counters, LeagueEvaluator, Policies, derive_seed, feint_switch
 
 
 def check_choice(role: str, choice: str, pool: LocalPolicyPool) -> str | None:
@@ -141,8 +141,7 @@ def evaluate(cfg: RunConfig, pool: LocalPolicyPool, group: Any, args: argparse.N
     meta = final_meta_strategy(cfg, pool)
     switch = None
     if args.initiator == "feint":
-        t_contact = float(group.map("nominal_contact", [derive_seed(args.seed, 9)])[0])
-        switch = feint_decision(t_contact, cfg.env.timing.decision_hz)
+        switch = feint_switch(group, cfg.env.timing.decision_hz, args.seed)
     pair = {role: choose(role, getattr(args, role), pool, policies, meta, switch)
             for role in ("initiator", "responder")}
     evaluator = LeagueEvaluator(cfg, group, policies, Counters())

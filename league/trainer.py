@@ -33,6 +33,7 @@ from actors.rollout import (
     other,
 )
 from actors.scoring import OUTCOMES
+from actors.scripted import feint_decision
 from actors.workers import Lost, WorkerGroup
 from configs.schema import RunConfig
 from league.learner_host import LearnerHandle
@@ -49,6 +50,12 @@ MIN_PROB = 1e-6
 def derive_seed(*parts: int) -> int:
     """A deterministic 63-bit seed from integers (run seed, iteration, role index, worker, ...)."""
     return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(2, np.uint64)[0] >> np.uint64(1))
+
+
+def feint_switch(group: WorkerGroup, decision_hz: float, seed: int) -> int:
+    """The decision at which the scripted feint switches: :data:`actors.scripted.FEINT_LEAD_S` before the
+    contact time of a nominal episode played first (its seed derived from ``seed``)."""
+    return feint_decision(float(group.map("nominal_contact", [derive_seed(seed, 9)])[0]), decision_hz)
 
 
 @dataclass
