@@ -296,6 +296,11 @@ class LeagueConfig:
                                     "self-play), split over the workers; both learners train on each, beside "
                                     "their episodes_per_iter against the meta-strategy")
     keep_checkpoints: int = _f(3, "complete checkpoints kept in checkpoints/")
+    scripted_share: float = _f(0.0, "share of the responder's training episodes played against the scripted "
+                                    "initiators in scripted_initiators (fixed opponents beside the "
+                                    "meta-strategy, outside the payoff matrix; 0: none)")
+    scripted_initiators: tuple[Literal["nominal", "feint", "reactive"], ...] = _f(
+        ("reactive",), "the scripted initiators (actors.scripted) that scripted_share is spread over, evenly")
     # --- payoff uncertainty, physical traces, exploitability (issue 10)
     max_cell_halfwidth: float = _f(0.2, "a payoff cell whose Jeffreys 95 % interval is wider than this "
                                         "(half-width, save-rate units) is played eval_episodes more before "
@@ -323,6 +328,9 @@ class LeagueConfig:
               "responder_episodes_per_iter", "must be >= 1 (or null)")
         check(self.self_play_episodes >= 0, "self_play_episodes", "must be >= 0")
         check(self.keep_checkpoints >= 1, "keep_checkpoints", "must be >= 1")
+        check(0.0 <= self.scripted_share < 1.0, "scripted_share", "must be in [0, 1)")
+        check(len(self.scripted_initiators) >= 1 and len(set(self.scripted_initiators)) == len(self.scripted_initiators),
+              "scripted_initiators", "must name at least one scripted initiator, each once")
         check(0 < self.max_cell_halfwidth <= 1, "max_cell_halfwidth", "must be in (0, 1]")
         check(self.max_cell_episodes >= self.eval_episodes, "max_cell_episodes", "must be >= eval_episodes")
         check(self.trace_episodes >= 0, "trace_episodes", "must be >= 0")

@@ -104,7 +104,8 @@ def rate_series(metrics: Sequence[Mapping[str, Any]], key: str) -> tuple[np.ndar
 _RATE = (-0.03, 1.03)
 PANELS: tuple[tuple[str, str, tuple[float, float] | None, tuple[tuple[str, str, str], ...]], ...] = (
     ("save rate", "save rate", _RATE, (("live_save_rate", "training episodes", _RESP_COLOR),
-                                       ("trace_save_rate", "newest vs newest (95 % CI)", "0.25"))),
+                                       ("trace_save_rate", "newest vs newest (95 % CI)", "0.25"),
+                                       ("scripted_save_rate", "training, vs scripted", _ARCHIVE_COLOR))),
     ("initiator revisions per episode (before contact)", "revisions / episode", None,
      (("switches_per_episode", "training", _INIT_COLOR), ("revisions_per_episode", "newest vs newest", "0.25"))),
     ("responder action std", "std of responder target (m)", None,

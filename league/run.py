@@ -235,6 +235,7 @@ def metrics_line(lg: League, stats: IterationStats, wall: float, it_wall: float)
         "lost_episodes": lg.counters.lost_episodes,
         "env_steps_per_s": _num(rep.env_steps / rep.collect_s if rep.collect_s > 0 else math.nan),
         "live_save_rate": _num(rep.live_save_rate), "switches_per_episode": _num(rep.switches_per_episode),
+        "scripted_save_rate": _num(rep.scripted_save_rate),
         "responder_action_std": _num(rep.responder_action_std),
         "save_rate_vs_archive": _num(stats.responder_vs_archive),
         "initiator_vs_archive": _num(stats.initiator_vs_archive),

@@ -95,6 +95,8 @@ class IterationReport:
 
     learner: dict[str, dict[str, float]] = field(default_factory=dict)
     live_save_rate: float = math.nan
+    scripted_save_rate: float = math.nan
+    """Save rate of the responder's training episodes against the scripted initiators (league.scripted_share)."""
     switches_per_episode: float = math.nan
     responder_action_std: float = math.nan
     episodes: int = 0
@@ -221,10 +223,32 @@ class LeagueTrainer:
         self.policies = Policies(pool, group)
         self.progress = progress
         self.report = IterationReport()
+        self._feint_switch: int | None = None
+
+    def responder_opponents(self, meta: Mixture) -> Mixture:
+        """The responder's training opponents: the meta-strategy's initiators, and with
+        ``league.scripted_share`` > 0 that share of the episodes spread evenly over the scripted initiators of
+        ``league.scripted_initiators`` (fixed opponents outside the payoff matrix)."""
+        league = self.cfg.league
+        share = league.scripted_share
+        if share <= 0:
+            return meta
+        total = sum(p for p, _ in meta.entries)
+        entries = [((1.0 - share) * p / total, ref) for p, ref in meta.entries]
+        for kind in league.scripted_initiators:
+            switch = None
+            if kind == "feint":
+                if self._feint_switch is None:
+                    self._feint_switch = feint_switch(self.group, self.cfg.env.timing.decision_hz, self.cfg.seed)
+                switch = self._feint_switch
+            entries.append((share / len(league.scripted_initiators),
+                            PolicyRef("initiator", scripted=kind, switch_decision=switch)))
+        return Mixture(tuple(entries))
 
     def train(self, iteration: int, meta_strategy: MetaStrategy) -> None:
         t0 = time.perf_counter()
         opponents = {role: self.policies.mixture(other(role), getattr(meta_strategy, other(role))) for role in ROLES}
+        opponents["responder"] = self.responder_opponents(opponents["responder"])
         explore = scheduled_exploration(self.cfg.learner, iteration - 1, self.cfg.league.iterations)
         league = self.cfg.league
         per_role = {role: league.episodes_of(role) for role in ROLES}
@@ -241,6 +265,9 @@ class LeagueTrainer:
         rep.env_steps = sum(h.sim_steps for h in heads)
         if eps:
             rep.live_save_rate = float(np.mean([e.saved for e in eps]))
+        scripted = [e for h in results["responder"].heads for e in h.episodes if e.initiator_member < 0]
+        if scripted and league.scripted_share > 0:
+            rep.scripted_save_rate = float(np.mean([e.saved for e in scripted]))
         init_eps = [e for h in results["initiator"].heads for e in h.episodes]
         if init_eps:
             rep.switches_per_episode = float(np.mean([e.switches for e in init_eps]))

@@ -104,3 +104,52 @@ def test_each_role_may_train_on_its_own_number_of_episodes():
     same, split = runs["3"], runs[str({"initiator": 3, "responder": 8})]
     assert [x for x in split if x[0] == "initiator"] == [x for x in same if x[0] == "initiator"]
     assert [n for role, n, _ in split if role == "responder"] == [4, 4]
+
+
+def test_scripted_share_spreads_the_responders_opponents_over_the_scripted_initiators():
+    """league.scripted_share: that share of the responder's training opponents are the scripted initiators
+    (evenly), the rest the meta-strategy's members in their proportions; the feint switches at the decision
+    computed from a nominal episode's contact time. Share 0 leaves the meta-strategy's mixture as it is."""
+    import dataclasses
+
+    import numpy as np
+
+    from actors.rollout import Mixture, PolicyRef
+    from actors.workers import Stored
+    from configs.schema import LeagueConfig, RunConfig
+    from league.trainer import LeagueTrainer
+
+    class _Contact:
+        num_workers = 1
+
+        def map(self, method, args):
+            assert method == "nominal_contact"
+            return [4.47]                                  # s: a nominal episode's contact time
+
+    members = [PolicyRef("initiator", member=m, weights=Stored(value=m)) for m in (0, 1)]
+    meta = Mixture(((0.75, members[0]), (0.25, members[1])))
+    league = LeagueConfig(scripted_share=0.4, scripted_initiators=("reactive", "feint"))
+    cfg = dataclasses.replace(RunConfig(), league=league)
+    trainer = LeagueTrainer(cfg, {}, pool=None, group=_Contact(), counters=None, learners={})
+    mix = trainer.responder_opponents(meta)
+    probs = {(ref.member, ref.scripted, ref.switch_decision): p for p, ref in mix.entries}
+    assert probs.keys() == {(0, "", None), (1, "", None), (-1, "reactive", None), (-1, "feint", 40)}
+    assert np.allclose([probs[(0, "", None)], probs[(1, "", None)], probs[(-1, "reactive", None)],
+                        probs[(-1, "feint", 40)]], [0.45, 0.15, 0.2, 0.2])
+    rng = np.random.default_rng(0)
+    drawn = [mix.draw(rng).scripted != "" for _ in range(4000)]
+    assert abs(np.mean(drawn) - 0.4) < 0.03
+    plain = dataclasses.replace(cfg, league=LeagueConfig())
+    assert LeagueTrainer(plain, {}, pool=None, group=_Contact(), counters=None, learners={}).responder_opponents(meta) is meta
+
+
+def test_scripted_share_is_checked_on_load():
+    import pytest
+
+    from configs.loader import ConfigError
+    from configs.schema import LeagueConfig
+
+    for bad in ({"scripted_share": 1.0}, {"scripted_share": -0.1}, {"scripted_initiators": ()},
+                {"scripted_initiators": ("reactive", "reactive")}):
+        with pytest.raises(ConfigError):
+            LeagueConfig(**bad)
