@@ -1,8 +1,10 @@
-# The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores; measured 22 min + 5 min of exploitability, docs/RESULTS.md).
+# The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores; not met, docs/RESULTS.md).
 # `make run` trains the frozen intent estimator into runs/estimator first if it is missing.
 # The responder starts neutral in continuous time: its hazard head (learners.model) commits at a rate of one
 # per episode time limit at initialisation, whatever the decision rate; action 0 waits (keeps the command in
-# force), so one cover decision is a commitment. No hand-set prior, no shaping.
+# force), so one cover decision is a commitment. No hand-set prior, no shaping. A share of the keeper's training
+# episodes is played against the scripted reactive shooter (fixed, outside the payoff matrix), which punishes
+# early dives while the league's own shooters move (docs/RESULTS.md, "League").
 seed: 0
 env:
   launch:
@@ -15,7 +17,7 @@ env:
   wait_action: keep
 learner:
   responder_head: hazard
-  lr: 0.003
+  lr: 0.001                 # 3e-3 collapsed in 2 of 4 seeds; with scripted_share, 1e-3 met the target in 2 of 3
   lr_schedule: linear
   gae_lambda: 0.98          # terminal-only ±5 rewards: credit reaches back to the decisions before contact
   entropy_coef: 0.005
@@ -30,6 +32,8 @@ league:
   snapshot_every: 5
   archive_every: 10
   meta_solver: nash
+  scripted_share: 0.3       # of the keeper's training episodes, against scripted_initiators
+  scripted_initiators: [reactive]
   eval_episodes: 8
   max_cell_halfwidth: 0.25
   max_cell_episodes: 24
