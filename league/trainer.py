@@ -200,6 +200,14 @@ def train_iteration(group: WorkerGroup, learners: Mapping[str, LearnerHandle], o
     return out, collect_s
 
 
+def scripted_save_rate(heads: Sequence[CollectStats]) -> float:
+    """Save rate of the responder's own training episodes against scripted initiators (pool member id -1
+    there; a self-play answer, whose initiator is the live learner, is the initiator's request and is left out);
+    NaN without any."""
+    eps = [e for h in heads if h.role == "responder" for e in h.episodes if e.initiator_member < 0]
+    return float(np.mean([e.saved for e in eps])) if eps else math.nan
+
+
 def unique_heads(results: Mapping[str, RoleResult]) -> list[CollectStats]:
     """Every collect answer of an iteration once (a self-play answer is in both roles' results)."""
     seen: dict[int, CollectStats] = {}
@@ -265,9 +273,8 @@ class LeagueTrainer:
         rep.env_steps = sum(h.sim_steps for h in heads)
         if eps:
             rep.live_save_rate = float(np.mean([e.saved for e in eps]))
-        scripted = [e for h in results["responder"].heads for e in h.episodes if e.initiator_member < 0]
-        if scripted and league.scripted_share > 0:
-            rep.scripted_save_rate = float(np.mean([e.saved for e in scripted]))
+        if league.scripted_share > 0:
+            rep.scripted_save_rate = scripted_save_rate(results["responder"].heads)
         init_eps = [e for h in results["initiator"].heads for e in h.episodes]
         if init_eps:
             rep.switches_per_episode = float(np.mean([e.switches for e in init_eps]))

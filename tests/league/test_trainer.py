@@ -153,3 +153,17 @@ def test_scripted_share_is_checked_on_load():
                 {"scripted_initiators": ("reactive", "reactive")}):
         with pytest.raises(ConfigError):
             LeagueConfig(**bad)
+
+
+def test_scripted_save_rate_reads_only_the_responders_episodes_against_scripted_shooters():
+    from league.trainer import scripted_save_rate
+
+    def ep(member, saved):
+        return SimpleNamespace(initiator_member=member, saved=saved)
+
+    own = SimpleNamespace(role="responder", episodes=[ep(-1, True), ep(-1, False), ep(-1, True), ep(2, False)])
+    self_play = SimpleNamespace(role="initiator", episodes=[ep(-1, False)] * 5)   # the live shooter, not scripted
+    assert scripted_save_rate([own, self_play]) == 2 / 3
+    import math
+
+    assert math.isnan(scripted_save_rate([SimpleNamespace(role="responder", episodes=[ep(0, True)])]))  # none
