@@ -17,7 +17,7 @@ env:
   wait_action: keep
 learner:
   responder_head: hazard
-  lr: 0.001                 # 3e-3 collapsed in 2 of 4 seeds; with scripted_share, 1e-3 met the target in 2 of 3
+  lr: 0.001                 # 3e-3 collapsed in 2 of 4 seeds; with scripted_share, 1e-3 met the target in 2 of 4
   lr_schedule: linear
   gae_lambda: 0.98          # terminal-only ±5 rewards: credit reaches back to the decisions before contact
   entropy_coef: 0.005
