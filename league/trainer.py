@@ -58,6 +58,12 @@ def feint_switch(group: WorkerGroup, decision_hz: float, seed: int) -> int:
     return feint_decision(float(group.map("nominal_contact", [derive_seed(seed, 9)])[0]), decision_hz)
 
 
+def scripted_initiator(kind: str, group: WorkerGroup, decision_hz: float, seed: int) -> PolicyRef:
+    """The scripted initiator ``kind`` as a policy reference (a feint with its :func:`feint_switch`)."""
+    switch = feint_switch(group, decision_hz, seed) if kind == "feint" else None
+    return PolicyRef("initiator", scripted=kind, switch_decision=switch)
+
+
 @dataclass
 class Counters:
     """Run-level totals (checkpointed)."""
@@ -231,7 +237,7 @@ class LeagueTrainer:
         self.policies = Policies(pool, group)
         self.progress = progress
         self.report = IterationReport()
-        self._feint_switch: int | None = None
+        self._scripted: tuple[PolicyRef, ...] = ()
 
     def responder_opponents(self, meta: Mixture) -> Mixture:
         """The responder's training opponents: the meta-strategy's initiators, and with
@@ -241,16 +247,13 @@ class LeagueTrainer:
         share = league.scripted_share
         if share <= 0:
             return meta
+        if not self._scripted:                           # built once: a feint plays a nominal episode first
+            hz = self.cfg.env.timing.decision_hz
+            self._scripted = tuple(scripted_initiator(k, self.group, hz, self.cfg.seed)
+                                   for k in league.scripted_initiators)
         total = sum(p for p, _ in meta.entries)
         entries = [((1.0 - share) * p / total, ref) for p, ref in meta.entries]
-        for kind in league.scripted_initiators:
-            switch = None
-            if kind == "feint":
-                if self._feint_switch is None:
-                    self._feint_switch = feint_switch(self.group, self.cfg.env.timing.decision_hz, self.cfg.seed)
-                switch = self._feint_switch
-            entries.append((share / len(league.scripted_initiators),
-                            PolicyRef("initiator", scripted=kind, switch_decision=switch)))
+        entries += [(share / len(self._scripted), ref) for ref in self._scripted]
         return Mixture(tuple(entries))
 
     def train(self, iteration: int, meta_strategy: MetaStrategy) -> None:

@@ -2,6 +2,7 @@
 asked, and the update trains on the answered requests only (the chaos suite kills real Ray workers, but a kill
 that lands between requests costs no rollout; this checks the rollout path every time)."""
 
+import math
 from types import SimpleNamespace
 
 from actors.workers import Lost
@@ -164,6 +165,4 @@ def test_scripted_save_rate_reads_only_the_responders_episodes_against_scripted_
     own = SimpleNamespace(role="responder", episodes=[ep(-1, True), ep(-1, False), ep(-1, True), ep(2, False)])
     self_play = SimpleNamespace(role="initiator", episodes=[ep(-1, False)] * 5)   # the live shooter, not scripted
     assert scripted_save_rate([own, self_play]) == 2 / 3
-    import math
-
     assert math.isnan(scripted_save_rate([SimpleNamespace(role="responder", episodes=[ep(0, True)])]))  # none
