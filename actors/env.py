@@ -333,7 +333,10 @@ class PenaltyEnv(ParallelEnv):
     # ------------------------------------------------------------------ physics loop
     def _control_tick(self) -> None:
         m, d, st = self.model, self.data, self.state
-        mujoco.mj_forward(m, d)        # the skills read positions, velocities, inertia, bias forces, contacts
+        # the skills read positions, velocities, inertia, bias forces and contacts: the position and velocity
+        # stages of the coming step (mj_step1), which mj_step2 then completes with the skills' new controls,
+        # so the tick's first physics step does not compute them twice
+        mujoco.mj_step1(m, d)
         self.shooter.act(m, d)
         self.keeper.act(m, d)
         dt_ctrl = self._substeps * m.opt.timestep
@@ -345,11 +348,14 @@ class PenaltyEnv(ParallelEnv):
                 st.assist_angular[name] += float(np.linalg.norm(w[:, 3:], axis=1).sum()) * dt_ctrl
         ball = self.scene.ball_qpos
         if self._fine_window():
-            for _ in range(self._substeps):
+            for i in range(self._substeps):
                 p0 = d.qpos[ball:ball + 3].copy()
                 v0 = d.qvel[self.scene.ball_dof:self.scene.ball_dof + 3].copy()
                 t0 = d.time
-                mujoco.mj_step(m, d)
+                if i == 0:
+                    mujoco.mj_step2(m, d)
+                else:
+                    mujoco.mj_step(m, d)
                 st.sim_steps += 1
                 self._contact_events(p0, v0, t0)
                 if st.done:
@@ -360,7 +366,9 @@ class PenaltyEnv(ParallelEnv):
         else:
             p0 = d.qpos[ball:ball + 3].copy()
             t0 = d.time
-            mujoco.mj_step(m, d, nstep=self._substeps)
+            mujoco.mj_step2(m, d)
+            if self._substeps > 1:
+                mujoco.mj_step(m, d, nstep=self._substeps - 1)
             st.sim_steps += self._substeps
             self._check_crossing(t0, p0)
         self._motor_metrics()

@@ -122,6 +122,8 @@ class RunupPlan:
         self.steps: list[Step] = []
         self.latched = np.zeros((0, 4))    # per step: (landed flag, x, y, yaw) where it actually landed
         self.t_kick = 0.0                  # kick leg lift-off
+        self._finals: tuple | None = None  # (aim, ball xy) -> finals, the last one asked for
+        self._line: tuple | None = None    # (aim, ball xy, start) -> walk line, the last one asked for
 
     # ------------------------------------------------------------------ building
     def build(self, feet_xy: np.ndarray, feet_yaw: np.ndarray, ball: np.ndarray, theta: float) -> None:
@@ -148,6 +150,13 @@ class RunupPlan:
     def _walk_line(self, theta: float) -> tuple[np.ndarray, np.ndarray, float]:
         """(start midpoint, unit direction, length) of the line the run-up footholds are spaced along: from
         the feet's midpoint to the point ``half_width`` left of the right foot's ``setup``."""
+        key = (theta, self.ball[0], self.ball[1], *self.start.ravel())
+        if self._line is None or self._line[0] != key:
+            self._line = (key, self._compute_walk_line(theta))
+        mid, e, length = self._line[1]
+        return mid.copy(), e.copy(), length
+
+    def _compute_walk_line(self, theta: float) -> tuple[np.ndarray, np.ndarray, float]:
         fin = self.finals(theta)
         n_aim = np.array([-math.sin(theta), math.cos(theta)])
         end = fin[RIGHT, :2] + self.geom.half_width * n_aim
@@ -160,7 +169,14 @@ class RunupPlan:
         return self._walk_line(theta)[2]
 
     def finals(self, theta: float) -> np.ndarray:
-        """Final footholds (x, y, yaw) of the left (plant) and right (setup) foot for the aim ``theta``."""
+        """Final footholds (x, y, yaw) of the left (plant) and right (setup) foot for the aim ``theta``
+        (a fresh array; the skill asks for the same aim many times a tick, so the last one is kept)."""
+        key = (theta, self.ball[0], self.ball[1])
+        if self._finals is None or self._finals[0] != key:
+            self._finals = (key, self._compute_finals(theta))
+        return self._finals[1].copy()
+
+    def _compute_finals(self, theta: float) -> np.ndarray:
         r = rot2(theta)
         b = self.ball[:2]
         plant = b + r @ np.asarray(self.geom.plant)
@@ -198,11 +214,13 @@ class RunupPlan:
 
     def stance_foothold(self, side: int, t: float, theta: float) -> np.ndarray:
         """(x, y, yaw) of foot ``side``'s most recent foothold at time ``t`` (its start before any step)."""
-        out = np.array([self.start[side, 0], self.start[side, 1], self.start_yaw[side]])
+        last = None
         for k, s in enumerate(self.steps):
             if s.side == side and s.lift <= t:
-                out = self.foothold(k, theta)
-        return out
+                last = k
+        if last is None:
+            return np.array([self.start[side, 0], self.start[side, 1], self.start_yaw[side]])
+        return self.foothold(last, theta)
 
     # ------------------------------------------------------------------ phases
     def phase_times(self) -> dict[str, float]:

@@ -333,8 +333,9 @@ class ShootingSWBC(ShooterSkill):
         weights = np.array([g.w_trunk, g.w_trunk, g.w_yaw])
         for name in FRAMES:
             f = rs.frames[name]
-            acc = g.kp_trunk * orientation_error(f.rot, des) - g.kd_trunk * f.vel[3:] - f.jdv[3:]
-            acc[2] += (g.kp_yaw - g.kp_trunk) * orientation_error(f.rot, des)[2] - (g.kd_yaw - g.kd_trunk) * f.vel[5]
+            err = orientation_error(f.rot, des)
+            acc = g.kp_trunk * err - g.kd_trunk * f.vel[3:] - f.jdv[3:]
+            acc[2] += (g.kp_yaw - g.kp_trunk) * err[2] - (g.kd_yaw - g.kd_trunk) * f.vel[5]
             out.append((f.jac[3:], acc, weights))
         return out
 

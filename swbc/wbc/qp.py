@@ -114,7 +114,7 @@ class WholeBodyQP:
         # cost: stack every motion row, weigh, one product each
         A_m = np.vstack([J for J, _, _ in motion])
         b_m = np.concatenate([t for _, t, _ in motion])
-        w_m = np.concatenate([np.full(len(J), w) if np.ndim(w) == 0 else w for J, _, w in motion])
+        w_m = np.concatenate([np.full(len(J), w) if isinstance(w, (int, float)) else w for J, _, w in motion])
         H = np.zeros((n, n))
         g = np.zeros(n)
         wA = w_m[:, None] * A_m

@@ -48,6 +48,11 @@ class RobotState:
         self.handle = handle
         self.dofs = np.asarray(handle.dof_adr, dtype=int)
         self.nv = len(self.dofs)
+        # a robot's dofs (and joint qpos) are one contiguous block in a scene built by swbc.scene: slicing
+        # reads the same numbers as indexing with the address arrays, without the copies of fancy indexing
+        self._dsl = _block(self.dofs)
+        self._qsl = _block(np.asarray(handle.qpos_adr[7:], dtype=int))
+        self._mix = (self._dsl, self._dsl) if isinstance(self._dsl, slice) else np.ix_(self.dofs, self.dofs)
         self.root = handle.root_body
         self.mass = float(model.body_subtreemass[self.root])
         self._full_m = np.zeros((model.nv, model.nv))
@@ -73,11 +78,11 @@ class RobotState:
     def update(self, data: mujoco.MjData) -> None:
         m, h = self.model, self.handle
         mujoco.mj_fullM(m, data, self._full_m)
-        ix = np.ix_(self.dofs, self.dofs)
-        self.M[:] = self._full_m[ix]
-        self.h[:] = data.qfrc_bias[self.dofs]
-        self.q[:] = data.qpos[h.qpos_adr[7:]]
-        self.v[:] = data.qvel[self.dofs]
+        ds = self._dsl
+        self.M[:] = self._full_m[self._mix]
+        self.h[:] = data.qfrc_bias[ds]
+        self.q[:] = data.qpos[self._qsl]
+        self.v[:] = data.qvel[ds]
         mujoco.mj_subtreeVel(m, data)
         self.com[:] = data.subtree_com[self.root]
         self.com_vel[:] = data.subtree_linvel[self.root]
@@ -97,7 +102,7 @@ class RobotState:
             self._fill(f, pos, data.xmat[bid], qvel)
 
     def _fill(self, f: Frame, pos: np.ndarray, xmat: np.ndarray, qvel: np.ndarray) -> None:
-        d = self.dofs
+        d = self._dsl
         f.pos[:] = pos
         f.rot[:] = xmat.reshape(3, 3)
         f.jac[:3] = self._jp[:, d]
@@ -106,3 +111,10 @@ class RobotState:
         f.jdv[3:] = self._jdr @ qvel
         f.vel[:3] = self._jp @ qvel
         f.vel[3:] = self._jr @ qvel
+
+
+def _block(idx: np.ndarray) -> slice | np.ndarray:
+    """``idx`` as a slice when it is one contiguous ascending run, else unchanged (fancy indexing)."""
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx

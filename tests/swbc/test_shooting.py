@@ -229,3 +229,54 @@ def test_set_geometry_rebuilds_the_plan() -> None:
     sh.set_geometry(dataclasses.replace(sh.geom, max_stride=0.6))
     env.reset(seed=0)
     assert len(sh.plan.steps) < many
+
+
+def test_split_step_is_the_same_physics_as_forward_then_step() -> None:
+    """The control tick runs mj_step1, the skills, then mj_step2 (no separate mj_forward): bit for bit the
+    trajectory of a plain tick (mj_forward, the skills, then whole mj_steps) up to the foot–ball contact
+    (where the env's launch scaling, which the plain tick leaves out, takes over the ball)."""
+    import mujoco
+
+    def trajectory(plain: bool) -> list[np.ndarray]:
+        env = PenaltyEnv(_cfg())
+        if plain:
+            def tick() -> None:
+                m, d = env.model, env.data
+                mujoco.mj_forward(m, d)
+                env.shooter.act(m, d)
+                env.keeper.act(m, d)
+                mujoco.mj_step(m, d, nstep=env._substeps)
+            env._control_tick = tick
+        env.reset(seed=5)
+        out = []
+        while env.agents and env.data.time < env.shooter.plan.phase_times()["impact"] - 0.02:
+            env.step_commands(ShooterCommand(CENTERS[1]), KeeperCommand("defer"))
+            out.append(np.concatenate(([env.data.time], env.data.qpos, env.data.qvel, env.data.ctrl)))
+        return out
+
+    split, plain = trajectory(False), trajectory(True)
+    assert len(split) > 40 and len(plain) >= len(split)
+    for a, b in zip(split, plain[:len(split)], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_robot_state_reads_the_robots_own_block() -> None:
+    """RobotState slices the robot's contiguous dofs; a scattered index set still gets the submatrix."""
+    import mujoco
+
+    from swbc.wbc.robot import RobotState, _block
+
+    env = PenaltyEnv(_cfg())
+    env.reset(seed=1)
+    m, d = env.model, env.data
+    mujoco.mj_forward(m, d)
+    rs = RobotState(m, env.shooter.handle, (), ())
+    rs.update(d)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    dofs = np.asarray(env.shooter.handle.dof_adr)
+    np.testing.assert_array_equal(rs.M, full[np.ix_(dofs, dofs)])
+    np.testing.assert_array_equal(rs.h, d.qfrc_bias[dofs])
+    assert isinstance(_block(dofs), slice)
+    scattered = np.array([0, 2, 3])
+    assert _block(scattered) is scattered
