@@ -76,7 +76,7 @@ class RobotState:
         self._jdr = np.zeros((3, model.nv))
 
     def update(self, data: mujoco.MjData) -> None:
-        m, h = self.model, self.handle
+        m = self.model
         mujoco.mj_fullM(m, data, self._full_m)
         ds = self._dsl
         self.M[:] = self._full_m[self._mix]
