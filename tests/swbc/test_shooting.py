@@ -261,7 +261,8 @@ def test_split_step_is_the_same_physics_as_forward_then_step() -> None:
 
 
 def test_robot_state_reads_the_robots_own_block() -> None:
-    """RobotState slices the robot's contiguous dofs; a scattered index set still gets the submatrix."""
+    """RobotState slices the robot's contiguous dofs and reads the same M and h as indexing with them; a
+    scattered index set is left to fancy indexing."""
     import mujoco
 
     from swbc.wbc.robot import RobotState, _block
