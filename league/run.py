@@ -437,6 +437,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"[league] done: {out['iterations']} iterations, {out['episodes']} episodes, "
               f"pool {out['pool_size']['initiator']}/{out['pool_size']['responder']}, "
               f"lost {out['lost_episodes']}, {out['wall_s']:.0f} s", flush=True)
+    except KeyboardInterrupt:
+        # Checkpoints are written atomically, so the newest complete one is on disk (league.checkpoint).
+        print(f"[league] interrupted at iteration {lg.loop.iteration}; continue with "
+              f"python -m league.run --resume {run_dir}", file=sys.stderr, flush=True)
+        return 130
     finally:
         wb.finish()
         for h in lg.learners.values():

@@ -107,6 +107,35 @@ def test_split_run_is_bitwise_identical(tmp_path, critic):
         assert any("critic_norm" in k for k in sa)
 
 
+def test_ctrl_c_stops_with_one_line_and_the_run_resumes(tmp_path):
+    """SIGINT (Ctrl-C) mid-run: exit 130 with one line that says how to continue, no traceback; --resume then
+    finishes the run from its last complete checkpoint without repeating a metrics line."""
+    import signal
+    import time
+
+    d = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml", "--local",
+                             "--run-dir", str(d), *FAST], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 240
+        while not ((d / "metrics.jsonl").exists() and (d / "metrics.jsonl").read_text().strip()):
+            assert proc.poll() is None and time.monotonic() < deadline, "the run ended before its first iteration"
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert f"--resume {d}" in err
+    resumed = run("--resume", str(d), "--local")
+    assert resumed.returncode == 0, resumed.stderr
+    lines = [json.loads(s) for s in (d / "metrics.jsonl").read_text().splitlines()]
+    assert [x["iteration"] for x in lines] == [1, 2, 3]
+    assert json.loads((d / "summary.json").read_text())["iterations"] == 3
+
+
 def test_unknown_key_exits_2(tmp_path):
     proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(tmp_path / "r"), "league.bogus=1")
     assert proc.returncode == 2
