@@ -227,7 +227,11 @@ def _num(v: Any) -> Any:
     return v
 
 
-def metrics_line(lg: League, stats: IterationStats, wall: float, it_wall: float) -> dict[str, Any]:
+def metrics_line(lg: League, stats: IterationStats, wall: float, it_wall: float, trace_wall: float = 0.0
+                 ) -> dict[str, Any]:
+    """One ``metrics.jsonl`` line. Of the iteration's ``iteration_s``: ``collect_s`` (training episodes),
+    ``update_s`` (PPO), ``trace_s`` (the trace episodes) and ``payoff_s`` (the rest: payoff cells, meta-solve,
+    pool writes)."""
     rep = lg.trainer.report
     line: dict[str, Any] = {
         "iteration": stats.iteration, "wall_s": round(wall, 3), "iteration_s": round(it_wall, 3),
@@ -243,7 +247,8 @@ def metrics_line(lg: League, stats: IterationStats, wall: float, it_wall: float)
         "pool_initiator": stats.num_initiators, "pool_responder": stats.num_responders,
         "meta_initiator": [round(float(x), 4) for x in stats.meta_strategy.initiator],
         "meta_responder": [round(float(x), 4) for x in stats.meta_strategy.responder],
-        "collect_s": round(rep.collect_s, 3), "update_s": round(rep.update_s, 3),
+        "collect_s": round(rep.collect_s, 3), "update_s": round(rep.update_s, 3), "trace_s": round(trace_wall, 3),
+        "payoff_s": round(max(0.0, it_wall - rep.collect_s - rep.update_s - trace_wall), 3),
     }
     if lg.trace:
         t = lg.trace
@@ -299,7 +304,21 @@ def _matrix(m: np.ndarray) -> list[list[Any]]:
     return [[_num(v) for v in row] for row in m]
 
 
-def summary(lg: League, wall: float, mode: str, exploit: dict[str, Any] | None) -> dict[str, Any]:
+def time_split(metrics_path: Path, exploit_s: float) -> dict[str, float]:
+    """Where the run's wall time went, summed over every iteration in ``metrics.jsonl`` (a resumed run's
+    earlier iterations included) plus this process's exploitability measure."""
+    out = dict.fromkeys(("collect", "update", "trace", "payoff"), 0.0)
+    if metrics_path.exists():
+        for raw in metrics_path.read_text().splitlines():
+            row = json.loads(raw)
+            for k in out:
+                out[k] += float(row.get(f"{k}_s") or 0.0)
+    out["exploit"] = exploit_s
+    return {k: round(v, 1) for k, v in out.items()}
+
+
+def summary(lg: League, wall: float, mode: str, exploit: dict[str, Any] | None, exploit_s: float = 0.0
+            ) -> dict[str, Any]:
     table: PayoffTable = lg.pool.payoffs
     meta = lg.loop.meta_strategy
     last = lg.loop.history[-1] if lg.loop.history else None
@@ -318,7 +337,7 @@ def summary(lg: League, wall: float, mode: str, exploit: dict[str, Any] | None) 
         "trace": lg.trace,
         "exploitability": exploit,
         "learner_placement": "actor" if lg.remote_learners else "driver",
-        "wall_s": round(wall, 2), "mode": mode,
+        "wall_s": round(wall, 2), "time_s": time_split(lg.run_dir / "metrics.jsonl", exploit_s), "mode": mode,
     }
 
 
@@ -416,8 +435,10 @@ def run(args: argparse.Namespace) -> int:
         while lg.loop.iteration < stop:
             t_it = time.perf_counter()
             stats = lg.loop.step()
+            t_trace = time.perf_counter()
             lg.trace = trace(lg, stats.iteration)
-            line = metrics_line(lg, stats, time.perf_counter() - t_start, time.perf_counter() - t_it)
+            now = time.perf_counter()
+            line = metrics_line(lg, stats, now - t_start, now - t_it, now - t_trace)
             with open(run_dir / "metrics.jsonl", "a") as fh:
                 fh.write(json.dumps(line) + "\n")
             lg.metrics_lines += 1
@@ -425,9 +446,11 @@ def run(args: argparse.Namespace) -> int:
             print(progress(line, total), flush=True)
             if stats.iteration % cfg.league.checkpoint_every == 0 or stats.iteration == stop:
                 write_checkpoint(lg)
+        t_exploit = time.perf_counter()
         exploit = measure_exploitability(lg, lambda m: print(f"[league] {m}", flush=True)) if lg.loop.iteration >= total \
             else None
-        out = summary(lg, time.perf_counter() - t_start, "local" if args.local else "ray", exploit)
+        exploit_s = time.perf_counter() - t_exploit
+        out = summary(lg, time.perf_counter() - t_start, "local" if args.local else "ray", exploit, exploit_s)
         atomic_write_json(run_dir / "summary.json", out)
         figure(run_dir, out)
         if exploit:

@@ -46,7 +46,13 @@ def test_local_run_writes_the_run_directory(tmp_path):
     assert set(summary["outcomes"]["eval"]) == {"goal", "save", "miss", "fall", "timeout"}
     for line in lines:                                                 # physical traces every iteration
         assert line["trace_save_rate"]["n"] == 2 and "concentration_m" in line
+        assert line["trace_s"] > 0 and line["payoff_s"] > 0               # payoff cells are played every iteration
+        parts = line["collect_s"] + line["update_s"] + line["trace_s"] + line["payoff_s"]
+        assert parts == pytest.approx(line["iteration_s"], abs=0.01)
         assert set(line["coverage_cells"]) == {"p1", "p2", "pC"} and line["revisions_per_episode"] >= 0
+    split = summary["time_s"]                                          # where the wall time went
+    assert split["collect"] == pytest.approx(sum(x["collect_s"] for x in lines), abs=0.2)
+    assert split["exploit"] > 0 and sum(split.values()) <= summary["wall_s"]
     exploit = summary["exploitability"]
     for which in ("first", "last"):
         e = exploit[which]
