@@ -169,6 +169,68 @@ def training_dynamics_figure(metrics: Sequence[Mapping[str, Any]], out_png: str 
     return _save(fig, out_png)
 
 
+#: Panels of the runs-compared figure: (metrics key, title).
+COMPARE_PANELS: tuple[tuple[str, str], ...] = (
+    ("live_save_rate", "save rate in training episodes"),
+    ("scripted_save_rate", "save rate against the scripted shooters (training)"),
+    ("responder_wait", "keeper still ready after a pre-contact decision"),
+)
+
+
+def compare_styles(labels: Sequence[str]) -> dict[str, tuple[str, str]]:
+    """(colour, line style) per run label: a label ``NAME-sN`` is seed N of config NAME, so one colour per seed
+    and one line style per config; a label without a seed suffix takes its position as its seed."""
+    styles = ("-", "--", ":", "-.")
+    parts = []
+    for i, label in enumerate(labels):
+        name, _, seed = label.rpartition("-s")
+        parts.append((name, int(seed)) if name and seed.isdigit() else (label, i))
+    groups = sorted({name for name, _ in parts})
+    return {label: (f"C{seed % 10}", styles[groups.index(name) % len(styles)])
+            for label, (name, seed) in zip(labels, parts, strict=True)}
+
+
+def compare_figure(runs: Mapping[str, Sequence[Mapping[str, Any]]], out_png: str | os.PathLike[str],
+                   title: str = "League runs compared") -> Path:
+    """One line per run (label → its metrics rows) in each of :data:`COMPARE_PANELS`: how far apart runs of
+    one config (seeds) or of two configs drift. Lines are 3-iteration centred moving averages over the
+    raw points (drawn faint). Runs whose label ends in the same ``-sN`` seed suffix share a colour."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    look = compare_styles(list(runs))
+    fig, axes = plt.subplots(1, len(COMPARE_PANELS), figsize=(15, 4.6), sharex=True, squeeze=False,
+                             layout="constrained")
+    for letter, ax, (key, name) in zip("abc", axes[0], COMPARE_PANELS, strict=True):
+        ax.set_title(f"({letter}) {name}", loc="left", fontsize=10)
+        ax.grid(True, alpha=0.3)
+        ax.tick_params(labelsize=8)
+        drawn = 0
+        for label, rows in runs.items():
+            x, y = series(list(rows), key)
+            ok = np.isfinite(y)
+            if not ok.any():
+                continue
+            color, style = look[label]
+            ax.plot(x[ok], y[ok], color=color, alpha=0.2, linewidth=0.8, linestyle=style)
+            ax.plot(x[ok], _smooth(y[ok], 3), color=color, linewidth=1.6, linestyle=style, label=label)
+            drawn += 1
+        if not drawn:
+            _empty(ax, key)
+        ax.set_ylim(*_RATE)
+        ax.set_xlabel("iteration", fontsize=9)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    axes[0][0].set_ylabel("share", fontsize=9)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside right center", fontsize=8, frameon=False)
+    fig.suptitle(title, fontsize=12)
+    return _save(fig, out_png)
+
+
 def payoff_figure(payoff: Mapping[str, Any], out_png: str | os.PathLike[str],
                   meta: Mapping[str, Sequence[float]] | None = None, title: str = "Empirical payoff matrix") -> Path:
     """The payoff matrix (save rate of responder member j against initiator member i) with each cell's
@@ -283,16 +345,28 @@ def load_metrics(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m league.figures RUN_DIR [--out PNG]``: draw the training-dynamics figure of a run."""
+    """``python -m league.figures RUN_DIR [--out PNG]``: draw the training-dynamics figure of a run;
+    ``python -m league.figures RUN_DIR RUN_DIR ... --out PNG``: compare runs (:func:`compare_figure`)."""
     parser = OneLineParser(prog="python -m league.figures", description=__doc__.splitlines()[0])
-    parser.add_argument("run_dir", help="run directory holding metrics.jsonl")
-    parser.add_argument("--out", help=f"output PNG (default RUN_DIR/{FIGURES_DIR}/{TRAINING_DYNAMICS_PNG})")
+    parser.add_argument("run_dir", nargs="+", help="run directory holding metrics.jsonl (several: compare them)")
+    parser.add_argument("--out", help=f"output PNG (default RUN_DIR/{FIGURES_DIR}/{TRAINING_DYNAMICS_PNG}; "
+                                      "required when comparing runs)")
     args = parser.parse_args(argv)
-    run_dir = Path(args.run_dir)
-    metrics_path = run_dir / "metrics.jsonl"
-    if not metrics_path.is_file():
-        parser.exit(2, f"error: {metrics_path} not found\n")
-    out = training_dynamics_figure(load_metrics(metrics_path),
+    run_dirs = [Path(d) for d in args.run_dir]
+    for d in run_dirs:
+        if not (d / "metrics.jsonl").is_file():
+            parser.exit(2, f"error: {d / 'metrics.jsonl'} not found\n")
+    if len(run_dirs) > 1:
+        if not args.out:
+            parser.error("--out is required when comparing several runs")
+        labels = [d.resolve().name for d in run_dirs]
+        if len(set(labels)) < len(labels):
+            parser.error(f"two run directories share a name: {labels}")
+        print(compare_figure({lab: load_metrics(d / "metrics.jsonl") for lab, d in zip(labels, run_dirs, strict=True)},
+                             args.out))
+        return 0
+    run_dir = run_dirs[0]
+    out = training_dynamics_figure(load_metrics(run_dir / "metrics.jsonl"),
                                    args.out or run_dir / FIGURES_DIR / TRAINING_DYNAMICS_PNG)
     print(out)
     summary = run_dir / "summary.json"
@@ -302,7 +376,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["FIGURES_DIR", "PANELS", "PAYOFF_PNG", "TRAINING_DYNAMICS_PNG", "capability_figure", "load_metrics", "main",
+__all__ = ["COMPARE_PANELS", "FIGURES_DIR", "PANELS", "PAYOFF_PNG", "TRAINING_DYNAMICS_PNG", "capability_figure", "compare_figure", "compare_styles", "load_metrics", "main",
            "payoff_figure",
            "rate_series", "series", "training_dynamics_figure"]
 

@@ -82,3 +82,33 @@ def test_cli_reads_metrics_jsonl(tmp_path, capsys):
     out = tmp_path / "figures" / "training_dynamics.png"
     assert capsys.readouterr().out.strip() == str(out)
     assert png_size(out)[0] > 1000
+
+
+def test_compare_styles_colour_by_seed_and_style_by_config():
+    from league.figures import compare_styles
+
+    look = compare_styles(["sc50-s0", "sc50-s1", "sc50rf-s0", "league-d2", "run-s1x"])
+    assert look["sc50-s0"][0] == look["sc50rf-s0"][0] != look["sc50-s1"][0]      # one colour per seed
+    assert look["sc50-s0"][1] == look["sc50-s1"][1] != look["sc50rf-s0"][1]      # one style per config
+    assert look["league-d2"][0] == "C3" and look["run-s1x"][0] == "C4"          # no seed suffix: its position
+
+
+def test_cli_compares_runs(tmp_path, capsys):
+    import pytest
+
+    runs = []
+    for k in range(2):
+        d = tmp_path / f"cfg-s{k}"
+        d.mkdir()
+        (d / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in synthetic_metrics(12, seed=k)))
+        runs.append(str(d))
+    out = tmp_path / "cmp.png"
+    assert main([*runs, "--out", str(out)]) == 0
+    assert capsys.readouterr().out.strip() == str(out)
+    w, h = png_size(out)
+    assert w > 1500 and w > 2 * h                                   # three panels side by side
+    for bad in ([*runs], [runs[0], str(tmp_path / "missing"), "--out", str(tmp_path / "x.png")]):
+        with pytest.raises(SystemExit) as exc:
+            main(bad)
+        assert exc.value.code == 2
+    assert not (tmp_path / "x.png").exists()
