@@ -89,6 +89,7 @@ from analysis.reduced_game import (
     posterior,
 )
 from analysis.stats import Count
+from common.cli import run_cli
 from configs.loader import ConfigError, dump, exit_on_config_error, load
 from configs.schema import DicMapConfig, RunConfig
 from swbc.core import KeeperCommand, ShooterCommand
@@ -836,4 +837,4 @@ def main(argv: Sequence[str] | None = None, env_factory: EnvFactory | None = Non
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_cli("python -m analysis.dicmap", main))

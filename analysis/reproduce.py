@@ -52,6 +52,7 @@ import numpy as np
 
 from analysis import repro_reactive as rx
 from analysis import repro_report as rr
+from common.cli import run_cli
 from configs.loader import ConfigError, dump, load
 from configs.schema import RunConfig
 
@@ -633,4 +634,4 @@ def _record_json(r: Any) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_cli("python -m analysis.reproduce", main))

@@ -30,7 +30,7 @@ from typing import Any
 
 from actors.rollout import Mixture, PolicyRef
 from actors.scripted import INITIATORS
-from common.cli import OneLineParser
+from common.cli import OneLineParser, run_cli
 from configs.loader import exit_on_config_error
 from configs.schema import RunConfig
 from league.metrics import episode_metrics
@@ -166,4 +166,4 @@ def curve(cfg: RunConfig, pool: LocalPolicyPool, group: Any, args: argparse.Name
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_cli("python -m league.evaluate", main))

@@ -39,7 +39,7 @@ import safetensors.numpy
 import torch
 from torch import nn
 
-from common.cli import OneLineParser
+from common.cli import OneLineParser, run_cli
 from configs import loader
 from configs.schema import LearnerConfig, RunConfig
 from learners.core import Estimator
@@ -383,4 +383,4 @@ if __name__ == "__main__":
     # The program wires the game layer in; importing learners.estimator as a library never loads MuJoCo.
     from actors.estimator_data import collect_estimator_data
 
-    raise SystemExit(main(collect=collect_estimator_data))
+    raise SystemExit(run_cli("python -m learners.estimator", lambda: main(collect=collect_estimator_data)))

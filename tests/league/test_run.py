@@ -140,6 +140,19 @@ def test_ctrl_c_stops_with_one_line_and_the_run_resumes(tmp_path):
     lines = [json.loads(s) for s in (d / "metrics.jsonl").read_text().splitlines()]
     assert [x["iteration"] for x in lines] == [1, 2, 3]
     assert json.loads((d / "summary.json").read_text())["iterations"] == 3
+    before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
+    exploit = subprocess.Popen([sys.executable, "-m", "league.exploit", str(d), "--local", "--iterations", "200"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        time.sleep(8)                                  # past start-up, inside the best-response training
+        assert exploit.poll() is None, "league.exploit ended before it could be interrupted"
+        exploit.send_signal(signal.SIGINT)
+        _, err = exploit.communicate(timeout=60)
+    finally:
+        exploit.kill()
+    assert exploit.returncode == 130 and err.strip().splitlines() == ["python -m league.exploit: interrupted"]
+    assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == before    # the run is untouched
 
 
 def test_unknown_key_exits_2(tmp_path):
