@@ -376,9 +376,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["COMPARE_PANELS", "FIGURES_DIR", "PANELS", "PAYOFF_PNG", "TRAINING_DYNAMICS_PNG", "capability_figure", "compare_figure", "compare_styles", "load_metrics", "main",
-           "payoff_figure",
-           "rate_series", "series", "training_dynamics_figure"]
+__all__ = ["COMPARE_PANELS", "FIGURES_DIR", "PANELS", "PAYOFF_PNG", "TRAINING_DYNAMICS_PNG", "capability_figure",
+           "compare_figure", "compare_styles", "load_metrics", "main", "payoff_figure", "rate_series", "series",
+           "training_dynamics_figure"]
 
 if __name__ == "__main__":
     raise SystemExit(main())

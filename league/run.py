@@ -37,7 +37,7 @@ import numpy as np
 from actors.env import CRITIC_STATE_DIM, INIT_FRAME_DIM, RESP_FRAME_BASE_DIM
 from actors.rollout import ROLES, Mixture
 from actors.workers import WorkerFailure, WorkerGroup
-from common.cli import OneLineParser
+from common.cli import EXIT_INTERRUPTED, OneLineParser
 from configs.loader import ConfigError, dump, exit_on_config_error, load, to_dict
 from configs.schema import RunConfig
 from league.checkpoint import (
@@ -307,12 +307,12 @@ def _matrix(m: np.ndarray) -> list[list[Any]]:
 def time_split(metrics_path: Path, exploit_s: float) -> dict[str, float]:
     """Where the run's wall time went, summed over every iteration in ``metrics.jsonl`` (a resumed run's
     earlier iterations included) plus this process's exploitability measure."""
+    from league.figures import load_metrics
+
     out = dict.fromkeys(("collect", "update", "trace", "payoff"), 0.0)
-    if metrics_path.exists():
-        for raw in metrics_path.read_text().splitlines():
-            row = json.loads(raw)
-            for k in out:
-                out[k] += float(row.get(f"{k}_s") or 0.0)
+    for row in load_metrics(metrics_path) if metrics_path.exists() else []:
+        for k in out:
+            out[k] += float(row.get(f"{k}_s") or 0.0)
     out["exploit"] = exploit_s
     return {k: round(v, 1) for k, v in out.items()}
 
@@ -464,7 +464,7 @@ def run(args: argparse.Namespace) -> int:
         # Checkpoints are written atomically, so the newest complete one is on disk (league.checkpoint).
         print(f"[league] interrupted at iteration {lg.loop.iteration}; continue with "
               f"python -m league.run --resume {run_dir}", file=sys.stderr, flush=True)
-        return 130
+        return EXIT_INTERRUPTED
     finally:
         wb.finish()
         for h in lg.learners.values():
