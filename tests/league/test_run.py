@@ -145,8 +145,10 @@ def test_ctrl_c_stops_with_one_line_and_the_run_resumes(tmp_path):
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
-        time.sleep(8)                                  # past start-up, inside the best-response training
-        assert exploit.poll() is None, "league.exploit ended before it could be interrupted"
+        line = exploit.stdout.readline()               # its first progress line: inside the best-response loop
+        while line and not line.startswith("[exploit]"):
+            line = exploit.stdout.readline()
+        assert line and exploit.poll() is None, "league.exploit ended before it could be interrupted"
         exploit.send_signal(signal.SIGINT)
         _, err = exploit.communicate(timeout=60)
     finally:
