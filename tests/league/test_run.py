@@ -120,9 +120,11 @@ def test_ctrl_c_stops_with_one_line_and_the_run_resumes(tmp_path):
     import time
 
     d = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml", "--local",
-                             "--run-dir", str(d), *FAST], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    def start(*args):                                  # SIGINT at its default, as a terminal starts programs
+        return subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+    proc = start("league.run", "--config", "configs/smoke.yaml", "--local", "--run-dir", str(d), *FAST)
     try:
         deadline = time.monotonic() + 240
         while not ((d / "metrics.jsonl").exists() and (d / "metrics.jsonl").read_text().strip()):
@@ -141,9 +143,7 @@ def test_ctrl_c_stops_with_one_line_and_the_run_resumes(tmp_path):
     assert [x["iteration"] for x in lines] == [1, 2, 3]
     assert json.loads((d / "summary.json").read_text())["iterations"] == 3
     before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
-    exploit = subprocess.Popen([sys.executable, "-m", "league.exploit", str(d), "--local", "--iterations", "200"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    exploit = start("league.exploit", str(d), "--local", "--iterations", "200")
     try:
         line = exploit.stdout.readline()               # its first progress line: inside the best-response loop
         while line and not line.startswith("[exploit]"):
