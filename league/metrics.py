@@ -11,6 +11,9 @@ Pure functions of :class:`actors.rollout.EpisodeStats` (the league run, ``league
 - ``coverage_cells``: the observational p̃1, p̃2, p̃C — save counts of the episodes whose keeper was, at the
   first foot–ball contact, committed to the ball's side (``p1``), to the other side (``p2``) or still in its
   ready stance (``pC``), classified from the Go2 base's realized motion (:func:`actors.rollout.keeper_class`);
+- ``centre_balls``: the save count of the episodes whose ball crossed the goal mouth outside every aim region
+  (``actors.scoring.CENTRE``: between the regions or beside a post). They fall in no coverage cell, and
+  against shooters that revise late they can be most of the episodes;
 - ``responder_wait``: the share of the keeper's acting decisions before contact after which its command in
   force was still the ready stance, and ``responder_read``: the share of its acting decisions in the first
   ``READ_WINDOW_S`` after contact after which the command in force covered the ball's realized side (a keeper
@@ -28,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from actors.rollout import EpisodeStats
-from actors.scoring import OUTCOMES
+from actors.scoring import CENTRE, OUTCOMES
 from analysis.stats import Count, jeffreys_interval
 
 CELLS = {"p1": "matched", "p2": "other", "pC": "ready"}
@@ -86,6 +89,7 @@ def episode_metrics(episodes: Sequence[EpisodeStats], num_regions: int) -> dict[
         group = [e for e in episodes if e.keeper == cls]
         cells[name] = rate(sum(e.saved for e in group), len(group))
     wait, read = _phase_shares(episodes, num_regions)
+    centre = [e for e in episodes if e.side == CENTRE]
     return {
         "episodes": n,
         "save_rate": rate(sum(e.saved for e in episodes), n),
@@ -94,6 +98,7 @@ def episode_metrics(episodes: Sequence[EpisodeStats], num_regions: int) -> dict[
         "side_counts": side_counts(episodes, num_regions),
         "revisions_per_episode": float(np.mean([e.switches for e in episodes])) if n else None,
         "coverage_cells": cells,
+        "centre_balls": rate(sum(e.saved for e in centre), len(centre)),
         "responder_wait": wait,
         "responder_read": read,
     }

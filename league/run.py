@@ -255,7 +255,8 @@ def metrics_line(lg: League, stats: IterationStats, wall: float, it_wall: float,
         line.update({"trace_save_rate": t["save_rate"], "trace_outcomes": t["outcomes"],
                      "concentration_m": t["concentration_m"], "side_counts": t.get("side_counts"),
                      "revisions_per_episode": t["revisions_per_episode"],
-                     "coverage_cells": t["coverage_cells"], "responder_wait": t["responder_wait"],
+                     "coverage_cells": t["coverage_cells"], "centre_balls": t.get("centre_balls"),
+                     "responder_wait": t["responder_wait"],
                      "responder_read": t["responder_read"]})
     for role, metrics in rep.learner.items():
         for k, v in metrics.items():

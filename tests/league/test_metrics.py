@@ -22,15 +22,17 @@ def _ep(outcome: str, side: int, keeper: str, switches: int = 0, actions=(), t_c
 
 def test_counts_and_rates():
     eps = ([_ep("save", 0, "matched", 2)] * 3 + [_ep("goal", 0, "other", 4)] * 2 + [_ep("goal", 1, "ready")]
-           + [_ep("save", 1, "ready")] * 3 + [_ep("miss", -2, "")])
+           + [_ep("save", 1, "ready")] * 3 + [_ep("miss", -2, "")] + [_ep("goal", -1, "")] * 2
+           + [_ep("save", -1, "")])
     m = episode_metrics(eps, 2)
-    assert m["episodes"] == 10
-    assert (m["save_rate"]["k"], m["save_rate"]["n"]) == (7, 10)       # a miss counts for the keeper
-    assert m["save_rate"]["lo"] < 0.7 < m["save_rate"]["hi"]
-    assert m["outcomes"] == {"goal": 3, "save": 6, "miss": 1, "fall": 0, "timeout": 0}
+    assert (m["centre_balls"]["k"], m["centre_balls"]["n"]) == (1, 3)   # between the regions; not the miss
+    assert m["episodes"] == 13
+    assert (m["save_rate"]["k"], m["save_rate"]["n"]) == (8, 13)       # a miss counts for the keeper
+    assert m["save_rate"]["lo"] < 8 / 13 < m["save_rate"]["hi"]
+    assert m["outcomes"] == {"goal": 5, "save": 7, "miss": 1, "fall": 0, "timeout": 0}
     assert m["concentration_m"] == pytest.approx(5 / 9)              # sides 0 x5, 1 x4; the miss is left out
     assert m["side_counts"] == [5, 4]
-    assert m["revisions_per_episode"] == pytest.approx((3 * 2 + 2 * 4) / 10)
+    assert m["revisions_per_episode"] == pytest.approx((3 * 2 + 2 * 4) / 13)
     cells = m["coverage_cells"]
     assert (cells["p1"]["k"], cells["p1"]["n"]) == (3, 3)
     assert (cells["p2"]["k"], cells["p2"]["n"]) == (0, 2)
