@@ -156,7 +156,7 @@ def _estimator(cfg: RunConfig, b: Budget, path: str, out: Path, t0: float) -> di
         except EstimatorLoadError as err:
             _status(f"estimator {path!r} not usable ({err}); training a base estimator here", t0)
     from actors.estimator_data import collect_estimator_data
-    from learners.estimator import train_estimator
+    from learners.estimator import data_provenance, train_estimator
 
     start = time.perf_counter()
     data = collect_estimator_data(cfg, cfg.seed, b.estimator_episodes, progress=lambda s: _status(s, t0))
@@ -164,7 +164,7 @@ def _estimator(cfg: RunConfig, b: Budget, path: str, out: Path, t0: float) -> di
     model = train_estimator(data.histories, data.labels, lc, num_sides=cfg.env.pitch.num_regions,
                             seed=cfg.seed, groups=data.groups, crossings=data.crossings)
     where = out / "estimator"
-    model.save(where)
+    model.save(where, data={**data_provenance(cfg.learner), "episodes": b.estimator_episodes})
     rep = model.report
     return {"path": str(where), "trained_here": True, "episodes": b.estimator_episodes,
             "wall_s": time.perf_counter() - start, **({} if rep is None else vars(rep))}
@@ -253,7 +253,7 @@ def _dagger(cfg: RunConfig, b: Budget, base: str, out: Path, workers: int, backe
             break
         model = train_estimator(data.histories, data.labels, lc, num_sides=k, seed=cfg.seed + rnd,
                                 groups=data.groups, crossings=data.crossings)
-        current = str(model.save(out / f"estimator_dagger_{rnd}"))
+        current = str(model.save(out / f"estimator_dagger_{rnd}", data={"source": "dagger", "round": rnd}))
         rep = model.report
         info["rounds"].append({"round": rnd, "dir": current, "samples": int(len(data.labels)),
                                "episodes": int(len(np.unique(data.groups))),

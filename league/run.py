@@ -39,7 +39,7 @@ from actors.rollout import ROLES, Mixture
 from actors.workers import WorkerFailure, WorkerGroup
 from common.cli import EXIT_INTERRUPTED, OneLineParser
 from configs.loader import ConfigError, dump, exit_on_config_error, load, to_dict
-from configs.schema import RunConfig
+from configs.schema import LearnerConfig, RunConfig
 from league.checkpoint import (
     CheckpointError,
     atomic_write_bytes,
@@ -91,13 +91,38 @@ def check_estimator(cfg: RunConfig) -> None:
     if not meta.is_file():
         raise ConfigError("env.estimator", f"no trained estimator in {path!r}; train one with {train}", "<run>")
     try:
-        shape = tuple(json.loads(meta.read_text())["obs_shape"])
+        info = json.loads(meta.read_text())
+        shape = tuple(info["obs_shape"])
     except (OSError, ValueError, KeyError, TypeError):
         raise ConfigError("env.estimator", f"{meta} is unreadable; retrain with {train}", "<run>") from None
     want = (cfg.env.timing.history_len, RESP_FRAME_BASE_DIM)
     if shape != want:
         raise ConfigError("env.estimator", f"the estimator in {path!r} reads histories {shape}, this env gives "
                           f"{want}; retrain it with {train}", "<run>")
+    stale = estimator_mismatch(info.get("data"), cfg.learner)
+    if stale:
+        raise ConfigError("env.estimator", f"the estimator in {path!r} {stale}; retrain it with {train} "
+                          "(or point env.estimator at one trained with this config)", "<run>")
+
+
+#: What an estimator.json without a ``data`` record (written before it was kept) was trained with: the
+#: schema's defaults, the only collection the project's commands used then.
+LEGACY_ESTIMATOR_DATA = {"samples": "pre_contact", "revision_prob": 0.0}
+
+
+def estimator_mismatch(data: Any, learner: LearnerConfig) -> str | None:
+    """How the estimator's recorded training data (:func:`learners.estimator.data_provenance`) differs from
+    the collection ``learner`` asks for. None when it does not, or when the data did not come from that
+    collection (a ``--data`` file, DAgger rounds), which the config then does not describe."""
+    if isinstance(data, dict) and data.get("source") != "collection":
+        return None
+    rec = data if isinstance(data, dict) else LEGACY_ESTIMATOR_DATA
+    how = "was trained" if isinstance(data, dict) else "records no training data (an older one, taken as trained"
+    for key, want in (("samples", learner.estimator_samples), ("revision_prob", learner.estimator_revision_prob)):
+        if rec.get(key) != want:
+            end = "" if isinstance(data, dict) else ")"
+            return f"{how} with learner.estimator_{key}={rec.get(key)!r}{end}, this config asks for {want!r}"
+    return None
 
 
 def check_device(cfg: RunConfig) -> None:

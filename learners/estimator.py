@@ -12,7 +12,8 @@ its train and validation accuracy (and the lateral head's mean absolute errors).
 
 On disk (:meth:`EstimatorModel.save` / :meth:`EstimatorModel.load`) an estimator is a directory with
 ``estimator.safetensors`` (network and normaliser tensors, sha256 in its metadata) and ``estimator.json``
-(obs shape, K, hidden sizes, accuracies, the tensor hash). Missing or corrupt files raise
+(obs shape, K, hidden sizes, accuracies, the tensor hash, and under ``data`` the collection settings it was
+trained with: ``learner.estimator_samples``, ``estimator_revision_prob``, ``estimator_episodes``). Missing or corrupt files raise
 :class:`EstimatorLoadError`.
 
 CLI (the game layer supplies the data collection, so the library part of this module imports no simulator)::
@@ -33,6 +34,7 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import safetensors.numpy
@@ -161,8 +163,11 @@ class EstimatorModel(Estimator):
             out.update({f"lateral.{k}": v.detach().cpu().numpy().copy() for k, v in self.lateral_net.state_dict().items()})
         return out
 
-    def save(self, directory: str | Path) -> Path:
-        """Write ``estimator.safetensors`` and ``estimator.json`` into ``directory`` (created if needed)."""
+    def save(self, directory: str | Path, data: dict[str, Any] | None = None) -> Path:
+        """Write ``estimator.safetensors`` and ``estimator.json`` into ``directory`` (created if needed).
+
+        ``data`` says where the training data came from (:func:`data_provenance`); it is kept in
+        ``estimator.json`` under ``data`` so that a run can check its config trained this estimator."""
         out = Path(directory)
         out.mkdir(parents=True, exist_ok=True)
         tensors = self.tensors()
@@ -170,7 +175,7 @@ class EstimatorModel(Estimator):
         meta = {
             "format": FORMAT, "obs_shape": list(self.obs_shape), "num_sides": self.num_sides,
             "hidden": list(self.hidden), "sha256": digest, "lateral": self.has_lateral,
-            "report": None if self.report is None else asdict(self.report),
+            "report": None if self.report is None else asdict(self.report), "data": data,
         }
         atomic_write(out / WEIGHTS_FILE, safetensors.numpy.save(tensors, metadata={"format": FORMAT, "sha256": digest}))
         atomic_write(out / META_FILE, (json.dumps(meta, indent=2) + "\n").encode())
@@ -334,6 +339,16 @@ def save_data(path: str | Path, data: EstimatorData) -> Path:
 Collect = Callable[[RunConfig, int], EstimatorData]
 
 
+def data_provenance(cfg: LearnerConfig, data_file: str | None = None) -> dict[str, Any]:
+    """What ``estimator.json`` records of the training data: ``source: collection`` with the config's
+    collection settings, or ``source: file`` with the ``--data`` file it was read from (whose collection this
+    module cannot know). Other trainers record their own ``source`` (the reproduction's DAgger rounds)."""
+    if data_file is not None:
+        return {"source": "file", "file": str(data_file)}
+    return {"source": "collection", "samples": cfg.estimator_samples,
+            "revision_prob": cfg.estimator_revision_prob, "episodes": cfg.estimator_episodes}
+
+
 def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> int:
     """Train and save a base estimator; print a one-line JSON summary. Returns the exit code.
 
@@ -369,13 +384,14 @@ def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> i
         save_data(args.save_data, data)
     model = train_estimator(data.histories, data.labels, cfg.learner, num_sides=cfg.env.pitch.num_regions,
                             seed=cfg.seed, groups=data.groups, crossings=data.crossings)
-    out = model.save(args.out)
+    out = model.save(args.out, data=data_provenance(cfg.learner, args.data))
     print(json.dumps({"out": str(out), **(asdict(model.report) if model.report else {})}))
     return 0
 
 
 __all__ = [
-    "Collect", "EstimatorData", "EstimatorLoadError", "EstimatorModel", "EstimatorReport", "load_data", "main",
+    "Collect", "EstimatorData", "EstimatorLoadError", "EstimatorModel", "EstimatorReport", "data_provenance",
+    "load_data", "main",
     "save_data", "split_indices", "train_estimator",
 ]
 

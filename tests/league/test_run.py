@@ -181,6 +181,33 @@ def test_unanswering_ray_address_exits_2(tmp_path):
     assert "workers.ray_address" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("data, override, needle", [
+    ({"source": "collection", "samples": "pre_contact", "revision_prob": 0.0}, "learner.estimator_samples=all",
+     "was trained with learner.estimator_samples='pre_contact'"),
+    ({"source": "collection", "samples": "pre_contact", "revision_prob": 0.0}, "learner.estimator_revision_prob=0.1",
+     "estimator_revision_prob=0.0"),
+    (None, "learner.estimator_samples=all", "records no training data"),
+])
+def test_an_estimator_trained_otherwise_than_the_config_says_exits_2(tmp_path, data, override, needle):
+    """The run's config.yaml must say how its frozen estimator was trained: a mismatch is one line, exit 2,
+    and no run directory; the same estimator with the matching setting starts the run."""
+    from actors.env import RESP_FRAME_BASE_DIM
+    from learners.estimator import EstimatorModel
+
+    est = tmp_path / "est"
+    EstimatorModel((4, RESP_FRAME_BASE_DIM), 2, (8,), seed=1).save(est, data=data)
+    args = ("--config", "configs/smoke.yaml", "--local", f"env.estimator={est}", "league.iterations=1",
+            "league.exploit_iterations=0", *FAST)
+    proc = run("--run-dir", str(tmp_path / "r"), *args, override)
+    assert proc.returncode == 2, proc.stderr
+    assert needle in proc.stderr and "retrain" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
+    if data is not None:        # the config that matches the record runs
+        match = [f"learner.estimator_samples={data['samples']}", f"learner.estimator_revision_prob={data['revision_prob']}"]
+        proc = run("--run-dir", str(tmp_path / "ok"), *args, *match)
+        assert proc.returncode == 0, proc.stderr
+
+
 def test_existing_run_dir_is_not_overwritten(tmp_path):
     d = tmp_path / "r"
     d.mkdir()

@@ -148,9 +148,21 @@ def test_main_uses_the_collector(tmp_path, capsys):
         seen.append((cfg.env.pitch.num_regions, seed))
         return EstimatorData(x, y, g)
 
-    assert main(["--config", str(config), "--out", str(tmp_path / "e")], collect=collect) == 0
+    assert main(["--config", str(config), "--out", str(tmp_path / "e"), "learner.estimator_samples=all"],
+                collect=collect) == 0
     assert seen == [(2, 0)]
-    assert (tmp_path / "e" / META_FILE).is_file()
+    meta = json.loads((tmp_path / "e" / META_FILE).read_text())
+    assert meta["data"] == {"source": "collection", "samples": "all", "revision_prob": 0.0, "episodes": 200}
+
+
+def test_main_records_a_data_file_as_such(tmp_path):
+    x, y, g = synthetic(num_episodes=10, k=2)
+    np.savez(tmp_path / "d.npz", histories=x, labels=y, groups=g)
+    config = tmp_path / "run.yaml"
+    config.write_text("learner:\n  estimator_epochs: 2\n")
+    assert main(["--config", str(config), "--out", str(tmp_path / "e"), "--data", str(tmp_path / "d.npz")]) == 0
+    meta = json.loads((tmp_path / "e" / META_FILE).read_text())
+    assert meta["data"] == {"source": "file", "file": str(tmp_path / "d.npz")}
 
 
 def test_the_lateral_head_learns_the_crossing_point_and_leaves_the_side_classifier_as_it_was(tmp_path):
