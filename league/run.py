@@ -116,12 +116,13 @@ def estimator_mismatch(data: Any, learner: LearnerConfig) -> str | None:
     collection (a ``--data`` file, DAgger rounds), which the config then does not describe."""
     if isinstance(data, dict) and data.get("source") != "collection":
         return None
-    rec = data if isinstance(data, dict) else LEGACY_ESTIMATOR_DATA
-    how = "was trained" if isinstance(data, dict) else "records no training data (an older one, taken as trained"
+    recorded = isinstance(data, dict)
+    rec = data if recorded else LEGACY_ESTIMATOR_DATA
     for key, want in (("samples", learner.estimator_samples), ("revision_prob", learner.estimator_revision_prob)):
         if rec.get(key) != want:
-            end = "" if isinstance(data, dict) else ")"
-            return f"{how} with learner.estimator_{key}={rec.get(key)!r}{end}, this config asks for {want!r}"
+            got = f"learner.estimator_{key}={rec.get(key)!r}"
+            said = f"was trained with {got}" if recorded else f"records no training data (taken as trained with {got})"
+            return f"{said}, this config asks for {want!r}"
     return None
 
 

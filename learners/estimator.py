@@ -12,9 +12,8 @@ its train and validation accuracy (and the lateral head's mean absolute errors).
 
 On disk (:meth:`EstimatorModel.save` / :meth:`EstimatorModel.load`) an estimator is a directory with
 ``estimator.safetensors`` (network and normaliser tensors, sha256 in its metadata) and ``estimator.json``
-(obs shape, K, hidden sizes, accuracies, the tensor hash, and under ``data`` the collection settings it was
-trained with: ``learner.estimator_samples``, ``estimator_revision_prob``, ``estimator_episodes``). Missing or corrupt files raise
-:class:`EstimatorLoadError`.
+(obs shape, K, hidden sizes, accuracies, the tensor hash, and under ``data`` where the training data came
+from: :func:`data_provenance`). Missing or corrupt files raise :class:`EstimatorLoadError`.
 
 CLI (the game layer supplies the data collection, so the library part of this module imports no simulator)::
 
