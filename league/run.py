@@ -114,9 +114,9 @@ def estimator_mismatch(data: Any, learner: LearnerConfig) -> str | None:
     """How the estimator's recorded training data (:func:`learners.estimator.data_provenance`) differs from
     the collection ``learner`` asks for. None when it does not, or when the data did not come from that
     collection (a ``--data`` file, DAgger rounds), which the config then does not describe."""
-    if isinstance(data, dict) and data.get("source") != "collection":
-        return None
     recorded = isinstance(data, dict)
+    if recorded and data.get("source") != "collection":
+        return None
     rec = data if recorded else LEGACY_ESTIMATOR_DATA
     for key, want in (("samples", learner.estimator_samples), ("revision_prob", learner.estimator_revision_prob)):
         if rec.get(key) != want:
