@@ -49,6 +49,25 @@ class Solution:
     iterations: int
 
 
+@dataclass
+class _Layout:
+    """The arrays of the QP for one number of stance feet, reused tick after tick (only the entries that
+    depend on the state are rewritten)."""
+
+    n: int                      # variables
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray               # constraint rows
+    bu: np.ndarray              # [simple upper bounds (n); row upper bounds]
+    bl: np.ndarray
+    sense: np.ndarray           # equality rows marked; the warm start is added per solve
+    jct: np.ndarray             # nv × nf: Σ J_fᵀ G_f
+    fmap: np.ndarray            # 3 × nf total-force map
+    mmap: np.ndarray            # 3 × nf moment map about the CoM
+    jct_blocks: list[np.ndarray]
+    mmap_blocks: list[np.ndarray]
+
+
 def skew(r: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
 
@@ -75,19 +94,22 @@ class WholeBodyQP:
         #: (benchmarks/qp_solvers.py times other solvers on the same problems)
         self.record: list | None = None
         self._force_map = np.tile(np.eye(3), (1, self.nc))
+        self._grasp = np.zeros((6, 3 * self.nc))
+        self._grasp[:3] = self._force_map
+        self._layouts: dict[int, _Layout] = {}
+        self._wcache: dict[tuple[int, float], np.ndarray] = {}
 
     # -------------------------------------------------------------- contact geometry
-    def contact_map(self, jac6: np.ndarray, rot: np.ndarray, site: np.ndarray, com: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For one stance foot: (J_cᵀ: nv × 3n_c generalized force of the corner forces, the 3 × 3n_c
-        total-force map, the 3 × 3n_c moment-about-the-CoM map)."""
+    def _contact_into(self, jct: np.ndarray, moment: np.ndarray, jac6: np.ndarray, rot: np.ndarray,
+                      site: np.ndarray, com: np.ndarray) -> None:
+        """For one stance foot, into the caller's buffers: ``jct`` (nv × 3n_c) the generalized force J_cᵀ of
+        its corner forces, ``moment`` (3 × 3n_c, zero off the skew pattern) the map from them to the moment
+        about the CoM. (Their total force is the fixed map [I I I I].)"""
         r_world = self.corners @ rot.T                     # corner offsets from the site, world frame
-        force = self._force_map                            # [I I I I]
-        grasp = np.empty((6, 3 * self.nc))                 # wrench at the site from the corner forces
-        grasp[:3] = force
-        grasp[3:] = _skew_row(r_world)
-        moment = _skew_row(r_world + (site - com))
-        return jac6.T @ grasp, force, moment
+        grasp = self._grasp                                # wrench at the site from the corner forces
+        _skew_into(grasp[3:], r_world)
+        _skew_into(moment, r_world + (site - com))
+        jct[:] = jac6.T @ grasp
 
     # -------------------------------------------------------------- solve
     def solve(self, M: np.ndarray, h: np.ndarray, stance: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
@@ -102,57 +124,44 @@ class WholeBodyQP:
         """
         nv, nj = self.nv, self.nj
         feet = tuple(stance)
-        nf = 3 * self.nc * len(feet)
-        n = nv + nf
-        jct = np.empty((nv, nf))
-        fmap = np.empty((3, nf))
-        mmap = np.empty((3, nf))
+        lay = self._layouts.get(len(feet)) or self._layout(len(feet))
+        n, per = lay.n, 3 * self.nc
+        H, g, A, jct = lay.H, lay.g, lay.A, lay.jct
         for k, name in enumerate(feet):
             jac6, rot, pos = stance[name]
-            sl = slice(3 * self.nc * k, 3 * self.nc * (k + 1))
-            jct[:, sl], fmap[:, sl], mmap[:, sl] = self.contact_map(jac6, rot, pos, com)
+            self._contact_into(lay.jct_blocks[k], lay.mmap_blocks[k], jac6, rot, pos, com)
         # cost: stack every motion row, weigh, one product each
-        A_m = np.vstack([J for J, _, _ in motion])
+        A_m = np.concatenate([J for J, _, _ in motion])
         b_m = np.concatenate([t for _, t, _ in motion])
-        w_m = np.concatenate([np.full(len(J), w) if isinstance(w, (int, float)) else w for J, _, w in motion])
-        H = np.zeros((n, n))
-        g = np.zeros(n)
+        w_m = np.concatenate([self._weights(len(J), w) if isinstance(w, (int, float)) else w for J, _, w in motion])
         wA = w_m[:, None] * A_m
         H[:nv, :nv] = A_m.T @ wA
+        H[nv:, nv:] = 0.0
         g[:nv] = -wA.T @ b_m
+        g[nv:] = 0.0
         for kind, target, w in force_tasks:
-            A = fmap if kind == "force" else mmap
-            wA = np.asarray(w, dtype=float).reshape(-1, 1) * A
-            H[nv:, nv:] += A.T @ wA
+            Af = lay.fmap if kind == "force" else lay.mmap
+            wA = np.asarray(w, dtype=float).reshape(-1, 1) * Af
+            H[nv:, nv:] += Af.T @ wA
             g[nv:] -= wA.T @ target
         H.flat[::n + 1] += self.reg
-        # constraints: [floating base (6, equality); joint torques (nj); friction (4 per corner)]
-        fric = self._friction(len(feet))
-        m_rows = 6 + nj + len(fric)
-        A = np.zeros((m_rows, n))
-        lo = np.empty(m_rows)
-        hi = np.empty(m_rows)
+        # constraints: [floating base (6, equality); joint torques (nj); friction (4 per corner)]; the bounds
+        # vectors hold the simple bounds first (accelerations free, corner f_z in [f_min, f_max]), then the rows
         A[:6 + nj, :nv] = M
-        A[:6 + nj, nv:] = -jct
-        lo[:6] = hi[:6] = -h[:6]
-        lo[6:6 + nj] = tau_lo - h[6:]
-        hi[6:6 + nj] = tau_hi - h[6:]
-        A[6 + nj:, nv:] = fric
-        lo[6 + nj:] = -_BIG
-        hi[6 + nj:] = 0.0
-        # simple bounds: accelerations free, corner f_z in [f_min, f_max]
-        blo = np.full(n, -_BIG)
-        bhi = np.full(n, _BIG)
-        blo[nv + 2::3] = self.f_min
-        bhi[nv + 2::3] = self.f_max
-        sense = np.zeros(n + m_rows, dtype=np.int32)
-        sense[n:n + 6] = 5
+        np.negative(jct, out=A[:6 + nj, nv:])
+        bu, bl = lay.bu, lay.bl
+        bu[n:n + 6] = -h[:6]
+        bl[n:n + 6] = bu[n:n + 6]
+        np.subtract(tau_lo, h[6:], out=bl[n + 6:n + 6 + nj])
+        np.subtract(tau_hi, h[6:], out=bu[n + 6:n + 6 + nj])
+        sense = lay.sense.copy()
         warm = self._warm.get(feet)
         if warm is not None:
             sense[warm] |= 1
         if self.record is not None:
-            self.record.append((H.copy(), g.copy(), A.copy(), lo.copy(), hi.copy(), blo.copy(), bhi.copy(), 6))
-        x, _, flag, info = daqp.solve(H, g, A, np.concatenate((bhi, hi)), np.concatenate((blo, lo)), sense)
+            self.record.append((H.copy(), g.copy(), A.copy(), bl[n:].copy(), bu[n:].copy(), bl[:n].copy(),
+                                bu[:n].copy(), 6))
+        x, _, flag, info = daqp.solve(H, g, A, bu, bl, sense)
         ok = flag > 0
         if ok:
             self._warm[feet] = np.flatnonzero(np.abs(np.asarray(info["lam"])) > 1e-9)
@@ -160,9 +169,42 @@ class WholeBodyQP:
         vdot = x[:nv].copy()
         f = x[nv:]
         tau = M[6:] @ vdot + h[6:] - jct[6:] @ f
-        forces = {name: f[3 * self.nc * k:3 * self.nc * (k + 1)].reshape(self.nc, 3).copy()
-                  for k, name in enumerate(feet)}
+        forces = {name: f[per * k:per * (k + 1)].reshape(self.nc, 3).copy() for k, name in enumerate(feet)}
         return Solution(vdot, forces, tau, ok, int(info.get("iterations", 0)))
+
+    def _weights(self, rows: int, w: float) -> np.ndarray:
+        """``np.full(rows, w)``, kept: the same scalar task weights recur every tick."""
+        key = (rows, w)
+        out = self._wcache.get(key)
+        if out is None:
+            out = self._wcache[key] = np.full(rows, w)
+        return out
+
+    def _layout(self, n_feet: int) -> _Layout:
+        """The QP's arrays for ``n_feet`` stance feet, with every entry that does not change between ticks
+        filled in once (friction rows and their bounds, the simple bounds, the equality senses)."""
+        nv, nj, per = self.nv, self.nj, 3 * self.nc
+        nf = per * n_feet
+        n = nv + nf
+        fric = self._friction(n_feet)
+        m_rows = 6 + nj + len(fric)
+        A = np.zeros((m_rows, n))
+        A[6 + nj:, nv:] = fric
+        bu = np.empty(n + m_rows)
+        bl = np.empty(n + m_rows)
+        bl[:n], bu[:n] = -_BIG, _BIG
+        bl[nv + 2:n:3], bu[nv + 2:n:3] = self.f_min, self.f_max
+        bl[n + 6 + nj:], bu[n + 6 + nj:] = -_BIG, 0.0
+        sense = np.zeros(n + m_rows, dtype=np.int32)
+        sense[n:n + 6] = 5
+        jct = np.empty((nv, nf))
+        fmap = np.tile(self._force_map, (1, n_feet))
+        mmap = np.zeros((3, nf))
+        lay = _Layout(n, np.zeros((n, n)), np.zeros(n), A, bu, bl, sense, jct, fmap, mmap,
+                      [jct[:, per * k:per * (k + 1)] for k in range(n_feet)],
+                      [mmap[:, per * k:per * (k + 1)] for k in range(n_feet)])
+        self._layouts[n_feet] = lay
+        return lay
 
     def warm_state(self) -> dict[str, np.ndarray]:
         """The solver's warm-start active sets (part of a skill's state: a restored skill must solve the
@@ -185,12 +227,13 @@ class WholeBodyQP:
         return self._fric[n_feet]
 
 
-def _skew_row(r: np.ndarray) -> np.ndarray:
-    """[skew(r_0) skew(r_1) …] (3 × 3n) for points r (n × 3): maps stacked forces to Σ r_i × f_i."""
-    n = len(r)
-    out = np.zeros((3, 3 * n))
+def _skew_into(out: np.ndarray, r: np.ndarray) -> None:
+    """Write [skew(r_0) skew(r_1) …] (3 × 3n) for points r (n × 3) into ``out``, which maps stacked forces to
+    Σ r_i × f_i; the entries off the skew pattern are left as they are (zero in every caller's buffer)."""
     x, y, z = r[:, 0], r[:, 1], r[:, 2]
-    out[0, 1::3], out[0, 2::3] = -z, y
-    out[1, 0::3], out[1, 2::3] = z, -x
-    out[2, 0::3], out[2, 1::3] = -y, x
-    return out
+    out[0, 1::3] = -z
+    out[0, 2::3] = y
+    out[1, 0::3] = z
+    out[1, 2::3] = -x
+    out[2, 0::3] = -y
+    out[2, 1::3] = x
