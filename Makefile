@@ -13,9 +13,12 @@ $(STAMP): pyproject.toml constraints.txt
 
 setup: $(STAMP)
 
-# The main job: train the frozen intent estimator named in the default config (once), then the league.
+# The frozen intent estimator configs/default.yaml names in env.estimator (tests/configs checks they agree).
+ESTIMATOR := runs/estimator-all
+
+# The main job: train that estimator (once), then the league.
 run: $(STAMP)
-	test -f runs/estimator/estimator.json || $(BIN)/python -m learners.estimator --config configs/default.yaml --out runs/estimator
+	test -f $(ESTIMATOR)/estimator.json || $(BIN)/python -m learners.estimator --config configs/default.yaml --out $(ESTIMATOR)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m league.run --config configs/default.yaml
 
 test: $(STAMP)

@@ -183,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     estimator = args.estimator or cfg.env.estimator
     if not estimator or not (Path(estimator) / "estimator.json").is_file():
         print(f"error: no frozen estimator at {estimator!r} (train one: python -m learners.estimator "
-              "--config configs/default.yaml --out runs/estimator)", file=sys.stderr)
+              f"--config {args.config} --out {estimator or 'DIR'})", file=sys.stderr)
         return 2
     os.environ.setdefault("MUJOCO_GL", "egl")
     from PIL import Image

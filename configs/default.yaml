@@ -1,5 +1,8 @@
 # The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores; not met, docs/RESULTS.md).
-# `make run` trains the frozen intent estimator into runs/estimator first if it is missing.
+# `make run` trains the frozen intent estimator into runs/estimator-all first if it is missing. It is trained on
+# every decision of the nominal episodes, post-contact ones included (learner.estimator_samples: all): the keeper
+# reads its ŷ at every decision, and with an estimator that had seen pre-contact histories only some keepers
+# lost most of the balls they waited for until contact (docs/RESULTS.md, "League").
 # The responder starts neutral in continuous time: its hazard head (learners.model) commits at a rate of one
 # per episode time limit at initialisation, whatever the decision rate; action 0 waits (keeps the command in
 # force), so one cover decision is a commitment. No hand-set prior, no shaping. A share of the keeper's training
@@ -13,9 +16,10 @@ env:
   timing:
     max_episode_s: 6.0
     history_len: 8
-  estimator: runs/estimator
+  estimator: runs/estimator-all
   wait_action: keep
 learner:
+  estimator_samples: all    # what runs/estimator-all was trained on (league.run refuses a mismatch)
   responder_head: hazard
   lr: 0.001                 # 3e-3 collapsed in 2 of 4 seeds; with scripted_share, 1e-3 met the target in 2 of 4
   lr_schedule: linear

@@ -8,9 +8,10 @@ env:
   timing:
     max_episode_s: 6.0
     history_len: 8
-  estimator: runs/estimator
+  estimator: runs/estimator-all   # the default config's (trained on every decision)
   wait_action: keep          # the responder's wait / commit head, as configs/default.yaml
 learner:
+  estimator_samples: all
   responder_head: hazard
   lr: 0.0003
   lr_schedule: linear

@@ -14,6 +14,14 @@ def test_shipped_configs_load(path):
     assert cfg.env.pitch.num_regions >= 2
 
 
+def test_make_run_trains_the_estimator_the_default_config_names():
+    """`make run` trains an estimator only where configs/default.yaml looks for one, with that config."""
+    make = Path("Makefile").read_text()
+    line = next(ln for ln in make.splitlines() if ln.startswith("ESTIMATOR :="))
+    assert line.split(":=")[1].strip() == load(RunConfig, "configs/default.yaml").env.estimator
+    assert "learners.estimator --config configs/default.yaml --out $(ESTIMATOR)" in make
+
+
 def test_paper_betas():
     assert load(RunConfig, "configs/paper_v1.yaml").env.launch.beta == 0.8
     assert load(RunConfig, "configs/paper_v2.yaml").env.launch.beta == 0.9
