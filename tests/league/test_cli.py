@@ -98,6 +98,25 @@ def test_exploit_reports_first_gains_and_intervals(run_dir):
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
 
 
+def test_exploit_re_solves_the_final_payoffs_with_another_meta_solver(run_dir):
+    """--meta-solver: the same pool and cells, the mixture of the named solver (uniform here, where the run's
+    Nash on its all-timeout cells is pure)."""
+    sizes = {r: len(list((run_dir / "pool").glob(f"{r}-*.json"))) for r in ("initiator", "responder")}
+    outs = {}
+    for solver in ("nash", "uniform"):
+        proc = _run("league.exploit", str(run_dir), "--meta-solver", solver, "--iterations", "1", "--episodes", "2",
+                    "--local", "--json")
+        assert proc.returncode == 0, proc.stderr
+        outs[solver] = json.loads(proc.stdout)
+        assert outs[solver]["meta_solver"] == solver
+    assert all(n > 1 for n in sizes.values())
+    for role, n in sizes.items():
+        assert outs["uniform"]["meta_strategy"][role] == pytest.approx([1.0 / n] * n)
+        assert outs["nash"]["meta_strategy"][role] != outs["uniform"]["meta_strategy"][role]
+    bad = _run("league.exploit", str(run_dir), "--meta-solver", "alpharank", "--local")
+    assert bad.returncode == 2 and "invalid choice" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
 def test_exploit_against_a_scripted_shooter_trains_only_a_keeper(run_dir):
     proc = _run("league.exploit", str(run_dir), "--against", "nominal", "--init", "latest", "--iterations", "2",
                 "--episodes", "4", "--local", "--json")
