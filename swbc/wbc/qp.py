@@ -89,7 +89,6 @@ class WholeBodyQP:
         self.f_max = f_max
         self.reg = reg
         self._warm: dict[tuple[str, ...], np.ndarray] = {}
-        self._fric: dict[int, np.ndarray] = {}
         #: when a list, every problem solved is appended to it as (H, g, A, lo, hi, bound_lo, bound_hi, n_eq)
         #: (benchmarks/qp_solvers.py times other solvers on the same problems)
         self.record: list | None = None
@@ -215,16 +214,15 @@ class WholeBodyQP:
         self._warm = {tuple(k.split("|")): np.array(v, dtype=int) for k, v in state.items()}
 
     def _friction(self, n_feet: int) -> np.ndarray:
-        """Friction-pyramid rows (f_t − μ f_z ≤ 0, both signs, both tangents) for ``n_feet`` feet (cached)."""
-        if n_feet not in self._fric:
-            per = np.array([[1.0, 0.0, -self.mu], [-1.0, 0.0, -self.mu],
-                            [0.0, 1.0, -self.mu], [0.0, -1.0, -self.mu]])
-            k = self.nc * n_feet
-            out = np.zeros((4 * k, 3 * k))
-            for c in range(k):
-                out[4 * c:4 * c + 4, 3 * c:3 * c + 3] = per
-            self._fric[n_feet] = out
-        return self._fric[n_feet]
+        """Friction-pyramid rows (f_t − μ f_z ≤ 0, both signs, both tangents) for ``n_feet`` feet (built once
+        per layout, :meth:`_layout`)."""
+        per = np.array([[1.0, 0.0, -self.mu], [-1.0, 0.0, -self.mu],
+                        [0.0, 1.0, -self.mu], [0.0, -1.0, -self.mu]])
+        k = self.nc * n_feet
+        out = np.zeros((4 * k, 3 * k))
+        for c in range(k):
+            out[4 * c:4 * c + 4, 3 * c:3 * c + 3] = per
+        return out
 
 
 def _skew_into(out: np.ndarray, r: np.ndarray) -> None:
