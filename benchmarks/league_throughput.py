@@ -55,7 +55,7 @@ def rate(group, reqs) -> tuple[float, list]:
 def iteration(cfg: RunConfig, group, remote: bool, episodes: int) -> dict[str, float]:
     """One train_iteration of both roles (after a warm-up one); seconds of collection and of the updates."""
     specs = policy_specs(cfg)
-    learners = {r: make_learner(specs[r], cfg.learner, 10, i, remote) for i, r in enumerate(specs)}
+    learners = {r: make_learner(specs[r], cfg.learner.for_role(r), 10, i, remote) for i, r in enumerate(specs)}
     opp = {r: Mixture.of(PolicyRef(o, 0, 0, learners[o].call("weights"), learner="frozen"))
            for r, o in (("initiator", "responder"), ("responder", "initiator"))}
     try:

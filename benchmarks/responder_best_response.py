@@ -44,7 +44,7 @@ def main() -> None:
     connect_ray(cfg)
     group = make_rollout_group(cfg, local=False)
     specs = policy_specs(cfg)
-    learner = make_learner(specs["responder"], cfg.learner, args.iterations, derive_seed(cfg.seed, 9), False)
+    learner = make_learner(specs["responder"], cfg.learner.for_role("responder"), args.iterations, derive_seed(cfg.seed, 9), False)
     if args.opponent == "nominal":
         shooter = Mixture.of(PolicyRef("initiator", scripted="nominal"))
     else:

@@ -9,7 +9,7 @@ Sections by layer: :class:`RobotParams` and :class:`SkillsConfig` (body), :class
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from configs.loader import ConfigError, check
@@ -230,6 +230,10 @@ class LearnerConfig:
                                 "return std instead of an absolute amount against ±5 returns")
     entropy_coef_end: float | None = _f(None, "entropy coefficient at the last update, reached linearly from "
                                               "entropy_coef (null: constant)")
+    responder_entropy_scale: float = _f(
+        1.0, "factor on the responder's entropy coefficients (entropy_coef and entropy_coef_end); under the hazard "
+             "head the per-decision entropy rises with the commitment rate, so its bonus pays the keeper for "
+             "committing early (0: no bonus for the responder; docs/RESULTS.md, league)")
     explore_logit_std: float = _f(0.0, "temporally consistent exploration: std of a random offset added to each "
                                        "action's logit of the learning policy, drawn once per training episode "
                                        "(so some episodes are patient, some eager) and stored with the batch; it "
@@ -256,6 +260,7 @@ class LearnerConfig:
         check(self.entropy_coef >= 0, "entropy_coef", "must be >= 0")
         check(0 <= self.explore_logit_std <= 10, "explore_logit_std", "must be in [0, 10]")
         check(self.entropy_coef_end is None or self.entropy_coef_end >= 0, "entropy_coef_end", "must be >= 0")
+        check(self.responder_entropy_scale >= 0, "responder_entropy_scale", "must be >= 0")
         check(self.device == "cpu" or self.device == "cuda" or (self.device.startswith("cuda:")
                                                                and self.device[5:].isdigit()),
               "device", f"must be cpu, cuda or cuda:N, got {self.device!r}")
@@ -270,6 +275,17 @@ class LearnerConfig:
         check(0 < self.estimator_val_fraction < 1, "estimator_val_fraction", "must be in (0, 1)")
         check(self.estimator_episodes >= 2, "estimator_episodes", "must be >= 2 (train and validation episodes)")
         check(0.0 <= self.estimator_revision_prob <= 1.0, "estimator_revision_prob", "must be in [0, 1]")
+
+    def for_role(self, role: str) -> LearnerConfig:
+        """The hyper-parameters of ``role``'s learner: the responder's entropy coefficients are scaled by
+        ``responder_entropy_scale``; everything else is shared."""
+        if role not in ("initiator", "responder"):
+            raise ValueError(f"role must be 'initiator' or 'responder', got {role!r}")
+        if role == "initiator" or self.responder_entropy_scale == 1.0:
+            return self
+        k = self.responder_entropy_scale
+        return replace(self, entropy_coef=self.entropy_coef * k,
+                       entropy_coef_end=None if self.entropy_coef_end is None else self.entropy_coef_end * k)
 
 
 # ----------------------------------------------------------------------------------------------- league

@@ -405,7 +405,8 @@ def build(cfg: RunConfig, run_dir: Path, local: bool) -> League:
     counters = Counters()
     specs = policy_specs(cfg)
     remote = cfg.learner.placement == "actor" and not local
-    learners = {role: make_learner(specs[role], cfg.learner, cfg.league.iterations, derive_seed(cfg.seed, 1, i), remote)
+    learners = {role: make_learner(specs[role], cfg.learner.for_role(role), cfg.league.iterations,
+                                   derive_seed(cfg.seed, 1, i), remote)
                 for i, role in enumerate(ROLES)}
     progress = Progress(cfg.logging.progress_every_s)
     trainer = LeagueTrainer(cfg, specs, pool, group, counters, learners, progress)

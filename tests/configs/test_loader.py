@@ -1,3 +1,4 @@
+import dataclasses
 import subprocess
 import sys
 
@@ -28,6 +29,7 @@ def test_defaults_are_the_paper_numbers():
     ("league.max_cell_halfwidth=0", "league.max_cell_halfwidth"),
     ("league.max_cell_episodes=2", "league.max_cell_episodes"),
     ("league.meta_solver=best", "league.meta_solver"),
+    ("learner.responder_entropy_scale=-1", "learner.responder_entropy_scale"),
 ])
 def test_bad_values_name_the_key(override, key):
     with pytest.raises(ConfigError) as err:
@@ -66,3 +68,18 @@ def test_hazard_head_needs_a_keeping_wait():
     with pytest.raises(ConfigError, match="learner.responder_head.*wait_action: keep"):
         load(RunConfig, overrides=["learner.responder_head=hazard"])
     assert load(RunConfig, overrides=["learner.responder_head=hazard", "env.wait_action=keep"]).env.wait_action == "keep"
+
+
+def test_the_responder_entropy_scale_scales_the_responders_coefficients_only():
+    c = load(RunConfig, overrides=["learner.entropy_coef=0.02", "learner.entropy_coef_end=0.01",
+                                   "learner.responder_entropy_scale=0.5"]).learner
+    keeper, shooter = c.for_role("responder"), c.for_role("initiator")
+    assert (keeper.entropy_coef, keeper.entropy_coef_end) == (0.01, 0.005)
+    assert shooter == c and (shooter.entropy_coef, shooter.entropy_coef_end) == (0.02, 0.01)
+    assert dataclasses.replace(keeper, entropy_coef=0.02, entropy_coef_end=0.01) == c     # nothing else moves
+    constant = load(RunConfig, overrides=["learner.entropy_coef=0.02", "learner.responder_entropy_scale=0"])
+    assert constant.learner.for_role("responder").entropy_coef == 0.0
+    assert constant.learner.for_role("responder").entropy_coef_end is None
+    assert load(RunConfig).learner.for_role("responder") == load(RunConfig).learner       # 1.0: unchanged
+    with pytest.raises(ValueError, match="role"):
+        c.for_role("keeper")

@@ -89,6 +89,16 @@ def test_self_play_episodes_train_both_roles_and_count_once(tmp_path):
         assert all(a > b for a, b in zip(steps[d], steps[plain], strict=True)), (role, steps)
 
 
+def test_the_responder_learns_with_its_own_entropy_coefficient(tmp_path):
+    """learner.responder_entropy_scale reaches the league's responder learner and only it."""
+    d = tmp_path / "ent"
+    proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(d), *FAST, "league.iterations=2",
+               "learner.entropy_coef=0.02", "learner.entropy_coef_end=null", "learner.responder_entropy_scale=0")
+    assert proc.returncode == 0, proc.stderr
+    lines = [json.loads(s) for s in (d / "metrics.jsonl").read_text().splitlines()]
+    assert [(x["initiator/entropy_coef"], x["responder/entropy_coef"]) for x in lines] == [(0.02, 0.0)] * 2
+
+
 @pytest.mark.parametrize("critic", ["history", "privileged"])
 def test_split_run_is_bitwise_identical(tmp_path, critic):
     a, b = tmp_path / "a", tmp_path / "b"
