@@ -8,18 +8,54 @@ refusals use (bad configs, checkpoints, pool members, bundles).
 
     if __name__ == "__main__":
         raise SystemExit(run_cli("python -m league.exploit", main))   # Ctrl-C: one line, exit 130
+
+SIGTERM (what a cluster scheduler or ``kill`` sends) ends a program the same way, with exit code 143:
+:func:`stop_on_sigterm` turns it into :class:`Terminated`, a ``KeyboardInterrupt``, so every clean-up path that
+Ctrl-C takes runs for it too. Ray's core worker installs its own SIGTERM handler (a stack dump and an
+immediate exit) when ``ray.init`` runs, so :func:`league.workers.connect_ray` takes the signal back.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Callable
 from typing import NoReturn
 
 EXIT_USAGE = 2
 #: The shell's code for a program stopped by SIGINT (128 + 2).
 EXIT_INTERRUPTED = 130
+#: The shell's code for a program stopped by SIGTERM (128 + 15).
+EXIT_TERMINATED = 143
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread by the handler :func:`stop_on_sigterm` installs."""
+
+
+_sigterm_seen = threading.Event()
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    _sigterm_seen.set()                 # Ray's ray.get re-raises a handler's exception as a plain KeyboardInterrupt
+    raise Terminated()
+
+
+def stop_on_sigterm() -> None:
+    """Make SIGTERM raise :class:`Terminated` in the main thread (a no-op elsewhere: Python lets only the main
+    thread set handlers)."""
+    if threading.current_thread() is threading.main_thread():
+        _sigterm_seen.clear()
+        signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+def interrupted_exit(err: KeyboardInterrupt) -> tuple[int, str]:
+    """(exit code, word) for a stop by Ctrl-C (130, ``interrupted``) or by SIGTERM (143, ``terminated``)."""
+    if isinstance(err, Terminated) or _sigterm_seen.is_set():
+        return EXIT_TERMINATED, "terminated"
+    return EXIT_INTERRUPTED, "interrupted"
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -32,12 +68,16 @@ class OneLineParser(argparse.ArgumentParser):
 
 def run_cli(prog: str, main: Callable[[], int | None]) -> int:
     """``main()``'s exit code; a Ctrl-C (KeyboardInterrupt) is one line on stderr and :data:`EXIT_INTERRUPTED`
-    instead of a traceback. Files the program already wrote stay as they are (every writer here is atomic)."""
+    instead of a traceback, a SIGTERM the same with :data:`EXIT_TERMINATED`. Files the program already wrote
+    stay as they are (every writer here is atomic)."""
+    stop_on_sigterm()
     try:
         return int(main() or 0)
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr, flush=True)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as err:
+        code, word = interrupted_exit(err)
+        print(f"{prog}: {word}", file=sys.stderr, flush=True)
+        return code
 
 
-__all__ = ["EXIT_INTERRUPTED", "EXIT_USAGE", "OneLineParser", "run_cli"]
+__all__ = ["EXIT_INTERRUPTED", "EXIT_TERMINATED", "EXIT_USAGE", "OneLineParser", "Terminated", "interrupted_exit",
+           "run_cli", "stop_on_sigterm"]

@@ -37,7 +37,7 @@ import numpy as np
 from actors.env import CRITIC_STATE_DIM, INIT_FRAME_DIM, RESP_FRAME_BASE_DIM
 from actors.rollout import ROLES, Mixture
 from actors.workers import WorkerFailure, WorkerGroup
-from common.cli import EXIT_INTERRUPTED, OneLineParser
+from common.cli import OneLineParser, interrupted_exit, stop_on_sigterm
 from configs.loader import ConfigError, dump, exit_on_config_error, load, to_dict
 from configs.schema import LearnerConfig, RunConfig
 from league.checkpoint import (
@@ -488,11 +488,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"[league] done: {out['iterations']} iterations, {out['episodes']} episodes, "
               f"pool {out['pool_size']['initiator']}/{out['pool_size']['responder']}, "
               f"lost {out['lost_episodes']}, {out['wall_s']:.0f} s", flush=True)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:        # Ctrl-C, or SIGTERM (common.cli.Terminated)
         # Checkpoints are written atomically, so the newest complete one is on disk (league.checkpoint).
-        print(f"[league] interrupted at iteration {lg.loop.iteration}; continue with "
+        code, word = interrupted_exit(err)
+        print(f"[league] {word} at iteration {lg.loop.iteration}; continue with "
               f"python -m league.run --resume {run_dir}", file=sys.stderr, flush=True)
-        return EXIT_INTERRUPTED
+        return code
     finally:
         wb.finish()
         for h in lg.learners.values():
@@ -514,6 +515,7 @@ def figure(run_dir: Path, out: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
+    stop_on_sigterm()
     # Skipped (partial or corrupt) checkpoints are reported by read_checkpoint, not as log noise.
     logging.getLogger("league.checkpoint").setLevel(logging.ERROR)
     with exit_on_config_error():

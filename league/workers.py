@@ -22,6 +22,7 @@ from pathlib import Path
 
 from actors.rollout import RolloutWorker
 from actors.workers import CODE_ROOT, Lost, WorkerFailure, WorkerGroup, WorkerSpec, ray_runtime_env
+from common.cli import stop_on_sigterm
 from configs.loader import ConfigError
 from configs.schema import RunConfig
 
@@ -97,8 +98,16 @@ def connect_ray(cfg: RunConfig) -> str:
     ``local``: always a private instance, whatever else runs on this machine).
 
     Returns a one-line description. An explicit address that does not answer is a :class:`ConfigError`.
+    SIGTERM stays the program's (:func:`common.cli.stop_on_sigterm`), not Ray's fatal-signal handler.
     """
     _use_cluster_token()                     # must precede the first `import ray` (read at import)
+    try:
+        return _connect_ray(cfg)
+    finally:
+        stop_on_sigterm()
+
+
+def _connect_ray(cfg: RunConfig) -> str:
     import ray
 
     address = cfg.workers.ray_address

@@ -52,6 +52,33 @@ def test_sigkill_of_a_worker_is_survived_and_counted(tmp_path):
     assert int(pid_file.read_text()) != victim          # a fresh worker took over
 
 
+def test_sigterm_on_ray_stops_with_one_line_and_the_run_resumes(tmp_path):
+    """SIGTERM (a scheduler's stop) of a run on its own Ray instance: exit 143 with the one line that says how
+    to continue, not Ray's fatal-signal dump; the newest checkpoint resumes to the end."""
+    d = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "league.run", "--config", "configs/smoke.yaml", "--run-dir", str(d),
+                             "workers.ray_address=local", *FAST],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 240
+        while not (d / "metrics.jsonl").exists() or not (d / "metrics.jsonl").read_text().strip():
+            assert proc.poll() is None, proc.communicate()
+            assert time.time() < deadline
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, err
+    assert "SIGTERM received" not in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and "terminated at iteration" in err and f"--resume {d}" in err
+    resumed = subprocess.run([sys.executable, "-m", "league.run", "--resume", str(d), "--local"],
+                             capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert [json.loads(s)["iteration"] for s in (d / "metrics.jsonl").read_text().splitlines()] == [1, 2, 3]
+
+
 def test_connects_to_a_running_cluster(tmp_path):
     """A cluster started elsewhere (another directory, no PYTHONPATH) still runs this checkout's code on its
     workers: league.run checks that they import the project from where the driver does. ``auto`` joins it;
