@@ -25,6 +25,15 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _wait_for_a_metrics_line(proc: subprocess.Popen, run_dir: Path, timeout_s: float) -> None:
+    """Until the run has logged its first iteration (it must not end before)."""
+    deadline = time.time() + timeout_s
+    while not (run_dir / "metrics.jsonl").exists() or not (run_dir / "metrics.jsonl").read_text().strip():
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() < deadline
+        time.sleep(0.1)
+
+
 def test_sigkill_of_a_worker_is_survived_and_counted(tmp_path):
     d = tmp_path / "run"
     proc = subprocess.Popen(
@@ -33,11 +42,7 @@ def test_sigkill_of_a_worker_is_survived_and_counted(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     pid_file = d / "workers" / "worker-0.pid"
     try:
-        deadline = time.time() + 180
-        while not (d / "metrics.jsonl").exists() or not (d / "metrics.jsonl").read_text().strip():
-            assert proc.poll() is None, proc.communicate()
-            assert time.time() < deadline
-            time.sleep(0.2)
+        _wait_for_a_metrics_line(proc, d, 180)
         victim = int(pid_file.read_text())
         os.kill(victim, signal.SIGKILL)
         out, err = proc.communicate(timeout=300)
@@ -60,11 +65,7 @@ def test_sigterm_on_ray_stops_with_one_line_and_the_run_resumes(tmp_path):
                              "workers.ray_address=local", *FAST],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.time() + 240
-        while not (d / "metrics.jsonl").exists() or not (d / "metrics.jsonl").read_text().strip():
-            assert proc.poll() is None, proc.communicate()
-            assert time.time() < deadline
-            time.sleep(0.1)
+        _wait_for_a_metrics_line(proc, d, 240)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=120)
     finally:
