@@ -346,22 +346,30 @@ def load_metrics(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m league.figures RUN_DIR [--out PNG]``: draw the training-dynamics figure of a run;
-    ``python -m league.figures RUN_DIR RUN_DIR ... --out PNG``: compare runs (:func:`compare_figure`)."""
+    ``python -m league.figures RUN_DIR RUN_DIR ... --out PNG [--label NAME-sN ...]``: compare runs
+    (:func:`compare_figure`), labelled by their directory names or by one ``--label`` each."""
     parser = OneLineParser(prog="python -m league.figures", description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", nargs="+", help="run directory holding metrics.jsonl (several: compare them)")
     parser.add_argument("--out", help=f"output PNG (default RUN_DIR/{FIGURES_DIR}/{TRAINING_DYNAMICS_PNG}; "
                                       "required when comparing runs)")
+    parser.add_argument("--label", action="append", metavar="NAME-sN",
+                        help="legend label of a compared run, once per RUN_DIR in order (default: the directory's "
+                             "name); NAME-sN groups runs by config NAME and seed N, as directory names do")
     args = parser.parse_args(argv)
     run_dirs = [Path(d) for d in args.run_dir]
     for d in run_dirs:
         if not (d / "metrics.jsonl").is_file():
             parser.exit(2, f"error: {d / 'metrics.jsonl'} not found\n")
+    if args.label is not None and len(run_dirs) == 1:
+        parser.error("--label names compared runs: give two or more RUN_DIRs")
+    if args.label is not None and len(args.label) != len(run_dirs):
+        parser.error(f"--label is given {len(args.label)} times for {len(run_dirs)} run directories")
     if len(run_dirs) > 1:
         if not args.out:
             parser.error("--out is required when comparing several runs")
-        labels = [d.resolve().name for d in run_dirs]
+        labels = args.label or [d.resolve().name for d in run_dirs]
         if len(set(labels)) < len(labels):
-            parser.error(f"two run directories share a name: {labels}")
+            parser.error(f"two runs share a label: {labels} (name them with --label)")
         print(compare_figure({lab: load_metrics(d / "metrics.jsonl") for lab, d in zip(labels, run_dirs, strict=True)},
                              args.out))
         return 0

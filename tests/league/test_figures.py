@@ -112,3 +112,28 @@ def test_cli_compares_runs(tmp_path, capsys):
             main(bad)
         assert exc.value.code == 2
     assert not (tmp_path / "x.png").exists()
+
+
+def test_cli_labels_compared_runs(tmp_path, capsys, monkeypatch):
+    import pytest
+
+    import league.figures as figures
+
+    runs = []
+    for name in ("a", "b"):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in synthetic_metrics(12)))
+        runs.append(str(d))
+    drawn = {}
+    monkeypatch.setattr(figures, "compare_figure", lambda runs, out: drawn.setdefault("labels", list(runs)) and out)
+    out = str(tmp_path / "cmp.png")
+    assert main([*runs, "--out", out, "--label", "default-s0", "--label", "nobonus-s0"]) == 0
+    assert drawn["labels"] == ["default-s0", "nobonus-s0"]          # in RUN_DIR order, not the directory names
+    for bad in ([*runs, "--out", out, "--label", "x-s0"],                         # one label for two runs
+                [*runs, "--out", out, "--label", "x-s0", "--label", "x-s0"],      # two runs, one label twice
+                [runs[0], "--label", "x-s0"]):                                    # nothing compared
+        with pytest.raises(SystemExit) as exc:
+            main(bad)
+        assert exc.value.code == 2
+    assert "--label" in capsys.readouterr().err
