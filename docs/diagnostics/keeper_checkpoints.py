@@ -17,63 +17,58 @@ import sys
 import numpy as np
 
 from actors.rollout import CollectRequest, EvalRequest, Mixture, PolicyRef, RolloutWorker
-from actors.workers import Stored
+from actors.workers import WorkerGroup, WorkerSpec
 from configs.loader import load
 from configs.schema import RunConfig
 from league.metrics import episode_metrics
 from league.pool import LocalPolicyPool
-from learners.core import Weights
+from league.trainer import Policies
 from learners.io import load_learner_state
+from learners.model import PolicySpec
 from learners.ppo import PPOLearner, TorchPolicy
 
 run = sys.argv[1] if len(sys.argv) > 1 else "runs/diag-s5"
 ITS = tuple(int(x) for x in sys.argv[2].split(",")) if len(sys.argv) > 2 else (11, 12, 13)
 EP = int(sys.argv[3]) if len(sys.argv) > 3 else 40
 cfg = load(RunConfig, path=f"{run}/config.yaml")
-w = RolloutWorker(cfg.env, cfg.learner)
-spec = w.specs["responder"]
+group = WorkerGroup(WorkerSpec(RolloutWorker, (cfg.env, cfg.learner)), 1, "serial")
 k = cfg.env.pitch.num_regions
 
 
 def learner_at(it):
-    lrn = PPOLearner(spec, cfg.learner.for_role("responder"), total_updates=cfg.league.iterations)
-    lrn.load_state_dict(load_learner_state(f"{run}/checkpoints/ckpt-{it:06d}/learner-responder.safetensors"))
+    state = load_learner_state(f"{run}/checkpoints/ckpt-{it:06d}/learner-responder.safetensors")
+    lrn = PPOLearner(PolicySpec.from_json(state["spec"]), cfg.learner.for_role("responder"),
+                     total_updates=cfg.league.iterations)
+    lrn.load_state_dict(state)
     return lrn
 
 
-pool = LocalPolicyPool(f"{run}/pool")
 with open(f"{run}/metrics.jsonl") as f:
     meta_init = next(row for row in map(json.loads, f) if row.get("iteration") == ITS[0])["meta_initiator"]
-def member_ref(role, i):
-    m = pool.get(role, i)
-    return PolicyRef(role, member=i, version=m.info.weights_version,
-                     weights=Stored(value=Weights(version=m.info.weights_version, tensors=m.weights)))
-
-
-shooters = Mixture(tuple((p, member_ref("initiator", i)) for i, p in enumerate(meta_init) if p > 0))
+shooters = Policies(LocalPolicyPool(f"{run}/pool"), group).mixture("initiator", meta_init)
 nominal = Mixture.of(PolicyRef("initiator", scripted="nominal"))
 out = {"a": {}, "b": {}}
 learners = {it: learner_at(it) for it in ITS}
 for it, lrn in learners.items():  # (a)
-    keeper = Mixture.of(PolicyRef("responder", member=1000 + it, weights=Stored(value=lrn.weights())))
+    keeper = Mixture.of(PolicyRef("responder", member=1000 + it, weights=group.put(lrn.weights())))
     for name, opp in (("meta", shooters), ("nominal", nominal)):
-        res = w.evaluate(EvalRequest(initiator=opp, responder=keeper, episodes=EP, seed=0))
+        res = group.map("evaluate", [EvalRequest(initiator=opp, responder=keeper, episodes=EP, seed=0)])[0]
         m = episode_metrics(res.episodes, k)
         out["a"][f"{it}/{name}"] = {"save": m["save_rate"]["k"], "wait": round(m["responder_wait"], 3),
                                     "ready_at_contact": m["coverage_cells"]["pC"]["n"]}
         print(it, name, out["a"][f"{it}/{name}"], flush=True)
 
-live = PolicyRef("responder", learner="responder", version=learners[ITS[0]].version,
-                 weights=Stored(value=learners[ITS[0]].weights()))
-_, batch = w.collect(CollectRequest(role="responder", episodes=min(32, EP), seed=12345, live=live, opponents=shooters))
+first, second = learners[ITS[0]], learners[ITS[1]]     # (b)
+live = PolicyRef("responder", learner="responder", version=first.version, weights=group.put(first.weights()))
+req = CollectRequest(role="responder", episodes=min(32, EP), seed=12345, live=live, opponents=shooters)
+_, batch = group.map("collect", [req])[0]
 obs = batch.obs[batch.mask]
-p11 = TorchPolicy(spec, learners[ITS[0]].weights()).probs(obs)
-p12 = TorchPolicy(spec, learners[ITS[1]].weights()).probs(obs)
-c11, c12 = 1 - p11[:, 0], 1 - p12[:, 0]
-kl = np.sum(p11 * (np.log(p11 + 1e-12) - np.log(p12 + 1e-12)), axis=1)
-ratio = c12 / c11
-out["b"] = {"states": int(len(obs)), "commit_prob_11": np.quantile(c11, [0.1, 0.5, 0.9]).round(4).tolist(),
-            "commit_prob_12": np.quantile(c12, [0.1, 0.5, 0.9]).round(4).tolist(),
-            "ratio_12_over_11": np.quantile(ratio, [0.1, 0.5, 0.9]).round(2).tolist(),
+pa, pb = (TorchPolicy(lrn.spec, lrn.weights()).probs(obs) for lrn in (first, second))
+ca, cb = 1 - pa[:, 0], 1 - pb[:, 0]                    # commit probability (action 0 waits)
+kl = np.sum(pa * (np.log(pa + 1e-12) - np.log(pb + 1e-12)), axis=1)
+q = [0.1, 0.5, 0.9]
+out["b"] = {"states": int(len(obs)), f"commit_prob_{ITS[0]}": np.quantile(ca, q).round(4).tolist(),
+            f"commit_prob_{ITS[1]}": np.quantile(cb, q).round(4).tolist(),
+            f"ratio_{ITS[1]}_over_{ITS[0]}": np.quantile(cb / ca, q).round(2).tolist(),
             "exact_kl_mean": float(kl.mean()), "exact_kl_max": float(kl.max())}
 print(json.dumps(out))
