@@ -35,6 +35,14 @@ def synthetic_metrics(n: int = 50, seed: int = 0) -> list[dict]:
     return rows
 
 
+def write_runs(root, names: list[str]) -> list[str]:
+    """A run directory per name under ``root``, each with 12 synthetic metrics lines (seed = its position)."""
+    for k, name in enumerate(names):
+        (root / name).mkdir()
+        (root / name / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in synthetic_metrics(12, seed=k)))
+    return [str(root / name) for name in names]
+
+
 def png_size(path) -> tuple[int, int]:
     data = path.read_bytes()
     assert data[:8] == PNG_MAGIC and data[12:16] == b"IHDR"
@@ -96,12 +104,7 @@ def test_compare_styles_colour_by_seed_and_style_by_config():
 def test_cli_compares_runs(tmp_path, capsys):
     import pytest
 
-    runs = []
-    for k in range(2):
-        d = tmp_path / f"cfg-s{k}"
-        d.mkdir()
-        (d / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in synthetic_metrics(12, seed=k)))
-        runs.append(str(d))
+    runs = write_runs(tmp_path, ["cfg-s0", "cfg-s1"])
     out = tmp_path / "cmp.png"
     assert main([*runs, "--out", str(out)]) == 0
     assert capsys.readouterr().out.strip() == str(out)
@@ -119,12 +122,7 @@ def test_cli_labels_compared_runs(tmp_path, capsys, monkeypatch):
 
     import league.figures as figures
 
-    runs = []
-    for name in ("a", "b"):
-        d = tmp_path / name
-        d.mkdir()
-        (d / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in synthetic_metrics(12)))
-        runs.append(str(d))
+    runs = write_runs(tmp_path, ["a", "b"])
     drawn = {}
     monkeypatch.setattr(figures, "compare_figure", lambda runs, out: drawn.setdefault("labels", list(runs)) and out)
     out = str(tmp_path / "cmp.png")
