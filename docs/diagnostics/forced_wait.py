@@ -20,6 +20,7 @@ import sys
 from dataclasses import replace
 
 import numpy as np
+from ckpt import responder_learner
 
 from actors import rollout
 from actors.responders import FLIGHT_SPEED
@@ -32,9 +33,6 @@ from league.pool import LocalPolicyPool
 from league.trainer import Counters, LeagueEvaluator, Policies, derive_seed
 from league.workers import make_rollout_group
 from learners.core import GamePolicy
-from learners.io import load_learner_state
-from learners.model import PolicySpec
-from learners.ppo import PPOLearner
 
 _BALL_V = slice(4, 7)   # responder-frame columns of the observed ball velocity (actors.env._append_frames)
 MODES = (False, True)   # the keeper as it is, held until struck; "yhat" / "ball": the scripted readers below
@@ -98,10 +96,7 @@ rollout.RolloutWorker._policy = _policy
 
 
 def keeper_at(run, cfg, group, it):
-    state = load_learner_state(f"{run}/checkpoints/ckpt-{it:06d}/learner-responder.safetensors")
-    lrn = PPOLearner(PolicySpec.from_json(state["spec"]), cfg.learner.for_role("responder"),
-                     total_updates=cfg.league.iterations)
-    lrn.load_state_dict(state)
+    lrn = responder_learner(run, cfg, it)
     return Mixture.of(PolicyRef("responder", member=1000 + it, weights=group.put(lrn.weights())))
 
 

@@ -15,6 +15,7 @@ import json
 import sys
 
 import numpy as np
+from ckpt import responder_learner
 
 from actors.rollout import CollectRequest, EvalRequest, Mixture, PolicyRef, RolloutWorker
 from actors.workers import WorkerGroup, WorkerSpec
@@ -23,9 +24,7 @@ from configs.schema import RunConfig
 from league.metrics import episode_metrics
 from league.pool import LocalPolicyPool
 from league.trainer import Policies
-from learners.io import load_learner_state
-from learners.model import PolicySpec
-from learners.ppo import PPOLearner, TorchPolicy
+from learners.ppo import TorchPolicy
 
 run = sys.argv[1] if len(sys.argv) > 1 else "runs/diag-s5"
 ITS = tuple(int(x) for x in sys.argv[2].split(",")) if len(sys.argv) > 2 else (11, 12, 13)
@@ -35,20 +34,12 @@ group = WorkerGroup(WorkerSpec(RolloutWorker, (cfg.env, cfg.learner)), 1, "seria
 k = cfg.env.pitch.num_regions
 
 
-def learner_at(it):
-    state = load_learner_state(f"{run}/checkpoints/ckpt-{it:06d}/learner-responder.safetensors")
-    lrn = PPOLearner(PolicySpec.from_json(state["spec"]), cfg.learner.for_role("responder"),
-                     total_updates=cfg.league.iterations)
-    lrn.load_state_dict(state)
-    return lrn
-
-
 with open(f"{run}/metrics.jsonl") as f:
     meta_init = next(row for row in map(json.loads, f) if row.get("iteration") == ITS[0])["meta_initiator"]
 shooters = Policies(LocalPolicyPool(f"{run}/pool"), group).mixture("initiator", meta_init)
 nominal = Mixture.of(PolicyRef("initiator", scripted="nominal"))
 out = {"a": {}, "b": {}}
-learners = {it: learner_at(it) for it in ITS}
+learners = {it: responder_learner(run, cfg, it) for it in ITS}
 for it, lrn in learners.items():  # (a)
     keeper = Mixture.of(PolicyRef("responder", member=1000 + it, weights=group.put(lrn.weights())))
     for name, opp in (("meta", shooters), ("nominal", nominal)):
