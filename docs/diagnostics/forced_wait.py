@@ -16,6 +16,7 @@ argmax of ŷ (``yhat``) or the region the ball's observed flight extrapolates to
 line per run.
 """
 import json
+import math
 import sys
 from dataclasses import replace
 
@@ -23,7 +24,7 @@ import numpy as np
 from ckpt import responder_learner
 
 from actors import rollout
-from actors.responders import FLIGHT_SPEED
+from actors.responders import FLIGHT_SPEED, Responder, ResponderSpec
 from actors.rollout import Mixture, PolicyRef
 from configs.loader import load
 from configs.schema import RunConfig
@@ -57,27 +58,21 @@ class HeldUntilStruck(GamePolicy):
 
 class ReadAfterStrike(GamePolicy):
     """A scripted keeper that waits until it sees the ball struck, then covers one region for good: the argmax
-    of the frozen estimator's ŷ (``how="yhat"``) or the region nearest the goal-plane crossing extrapolated from
-    the observed ball position and velocity (``how="ball"``)."""
+    of the frozen estimator's ŷ (``how="yhat"``) or :func:`actors.responders.ball_side`, the region nearest the
+    goal-plane crossing extrapolated from the observed ball (``how="ball"``). It is an
+    :class:`actors.responders.Responder` that never reads on confidence or a deadline, as a discrete action."""
 
-    def __init__(self, how, k, centers, goal_x):
-        self.how, self.k, self.centers, self.goal_x = how, k, np.asarray(centers), goal_x
-        self.side = -1
+    def __init__(self, how, centers, goal_x):
+        spec = ResponderSpec(how, math.inf, "estimator" if how == "yhat" else "ball")
+        self.responder = Responder(spec, centers, goal_x)
 
     def begin_episode(self, rng):
-        self.side = -1
+        self.responder.begin()
 
     def act(self, obs_history, rng):
-        f = obs_history[0, -1]
-        v = f[_BALL_V]
-        if self.side < 0 and np.linalg.norm(v) > FLIGHT_SPEED:
-            if self.how == "yhat":
-                self.side = int(np.argmax(f[-self.k:]))
-            else:
-                y = f[2] + v[1] * (self.goal_x - f[1]) / max(v[0], 1e-3)
-                self.side = int(np.argmin(np.abs(self.centers - y)))
-        a = 0 if self.side < 0 else 1 + self.side
-        return np.array([a]), np.zeros(1, np.float32), np.zeros(1, np.float32)
+        self.responder.decide(obs_history[0, -1], t=0.0)
+        read = self.responder.read
+        return np.array([0 if read < 0 else 1 + read]), np.zeros(1, np.float32), np.zeros(1, np.float32)
 
 
 HOLD = {"on": False}
@@ -87,7 +82,7 @@ _plain = rollout.RolloutWorker._policy
 def _policy(self, ref):
     if ref.role == "responder" and HOLD["on"] in ("yhat", "ball"):
         p = self.cfg.pitch
-        return ReadAfterStrike(HOLD["on"], self.k, p.region_centers, p.goal_distance)
+        return ReadAfterStrike(HOLD["on"], p.region_centers, p.goal_distance)
     pol = _plain(self, ref)
     return HeldUntilStruck(pol) if HOLD["on"] and ref.role == "responder" else pol
 

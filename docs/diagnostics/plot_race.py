@@ -1,4 +1,4 @@
-"""One-off figure behind docs/RESULTS.md ("The race between reading the strike and committing early"); not a
+"""One-off figure behind docs/RESULTS.md ("Reading the strike and waiting, seed by seed"); not a
 tested tool. Usage, from the repository root:
 
     python docs/diagnostics/plot_race.py OUT.png FORCED_WAIT_OUTPUT ...
