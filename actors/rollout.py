@@ -25,6 +25,7 @@ policy loss.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
@@ -33,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from actors.env import CRITIC_STATE_DIM, DecisionRecord, EpisodeResult, PenaltyEnv
+from actors.env import CRITIC_STATE_DIM, DecisionRecord, EnvSnapshot, EpisodeResult, PenaltyEnv
 from actors.scripted import INITIATORS, ReactiveInitiator, ScriptedInitiator
 from actors.workers import Stored
 from configs.schema import EnvConfig, LearnerConfig, PitchConfig
@@ -129,6 +130,10 @@ class CollectRequest:
     opponent_learns: bool = False
     """Self-play: ``opponents`` is the other role's live learner policy (one learned entry), and its steps
     come back too; the payload is then ``{role: TrajectoryBatch}`` for both roles (see :class:`RolePart`)."""
+    strike_branches: int = 0
+    """Responder requests only: in each episode whose keeper is still ready when the shooter's body can no
+    longer change the strike, snapshot the env there and, after the episode, replay its rest this many more
+    times from the snapshot, the keeper sampling anew (:meth:`RolloutWorker.collect`)."""
 
 
 @dataclass(frozen=True)
@@ -185,10 +190,13 @@ class CollectStats:
     steps: int                              # decision steps in the batch
     worker: int
     wall_s: float
+    branches: int = 0                       # strike branches played (CollectRequest.strike_branches)
+    branch_saves: int = 0                   # ... of them saved
+    branch_sim_steps: int = 0               # physics steps they took (after their snapshots)
 
     @property
     def sim_steps(self) -> int:
-        return sum(e.sim_steps for e in self.episodes)
+        return sum(e.sim_steps for e in self.episodes) + self.branch_sim_steps
 
 
 @dataclass(frozen=True)
@@ -239,6 +247,23 @@ class _Slot:
         self.resp_actions: list[int] = []
         self.resp_acting: list[bool] = []
         self.offsets: dict[str, np.ndarray | None] = {}
+        self.branch = -1                   # -1: a whole episode; b >= 0: strike branch b of episode ``index``
+        self.branch_from = 0               # a branch's physics steps before its snapshot
+        self.strike: _Strike | None = None
+
+
+@dataclass
+class _Strike:
+    """An episode's state when the shooter's body could first no longer act, its keeper still ready: what a
+    strike branch restores (scripted policies copied, they keep per-episode state)."""
+
+    snap: EnvSnapshot
+    obs: dict[str, np.ndarray]
+    can_act: dict[str, bool]
+    policies: dict[str, tuple[PolicyRef, GamePolicy]]
+    offsets: dict[str, np.ndarray | None]
+    resp_actions: list[int]
+    resp_acting: list[bool]
 
 
 class RolloutWorker:
@@ -320,11 +345,22 @@ class RolloutWorker:
     # ------------------------------------------------------------------ training rollouts
     def collect(self, req: CollectRequest) -> tuple[CollectStats, TrajectoryBatch | dict[str, TrajectoryBatch]]:
         """Run ``req.episodes`` whole episodes with ``req.role`` learning (and, with ``req.opponent_learns``,
-        the other role's live policy learning too); return (stats, batch or ``{role: batch}``)."""
+        the other role's live policy learning too); return (stats, batch or ``{role: batch}``).
+
+        With ``req.strike_branches`` B > 0 (responder requests): an episode in which the shooter's body can
+        no longer act (swing committed or ball struck) while the keeper still holds its ready stance, and
+        that is not over, is snapshotted at that decision; after it ends, B *strike branches* restore the
+        snapshot and play the rest again, the keeper sampling from branch b's own stream (a mix of the
+        episode seed and b, so nothing depends on where or beside what it runs). A branch adds only its
+        own steps from the strike on (one more segment; GAE never crosses into the shared run-up) and no
+        episode to the stats: the post-strike choice, which a waiting keeper makes once per episode, is
+        sampled 1 + B times."""
         if req.episodes < 1:
             raise ValueError("CollectRequest.episodes must be >= 1")
         if req.live.role != req.role or req.opponents.role != other(req.role):
             raise ValueError("CollectRequest: live must be the learning role's policy, opponents the other's")
+        if req.strike_branches < 0 or (req.strike_branches and (req.role != "responder" or req.opponent_learns)):
+            raise ValueError("CollectRequest: strike_branches must be >= 0, and only for responder requests")
         t0 = time.perf_counter()
         role, opp_role = req.role, other(req.role)
         lives = {role: self._learned(req.live)}
@@ -336,15 +372,21 @@ class RolloutWorker:
         mixtures = {role: Mixture.of(req.live), opp_role: req.opponents}
         started = 0
         active: list[_Slot] = []
-        done: list[tuple[int, dict[str, list[tuple]], EpisodeStats]] = []
+        branches: list[tuple[int, int, _Strike]] = []      # (episode index, branch, strike) still to play
+        done: list[tuple[tuple[int, int], dict[str, list[tuple]], EpisodeStats | None]] = []
+        branch_saves = branch_sim = 0
 
         def start(slot: _Slot) -> None:
             nonlocal started
-            self._begin(slot, started, req.seed, mixtures)
-            slot.offsets = {r: slot.rng.normal(0.0, req.explore_std, self.specs[r].n_actions)
-                            if req.explore_std > 0 else None for r in lives}
+            if branches:
+                self._begin_branch(slot, *branches.pop(0), req.seed)
+            else:
+                self._begin(slot, started, req.seed, mixtures)
+                slot.branch, slot.strike = -1, None
+                slot.offsets = {r: slot.rng.normal(0.0, req.explore_std, self.specs[r].n_actions)
+                                if req.explore_std > 0 else None for r in lives}
+                started += 1
             slot.steps = {r: [] for r in lives}
-            started += 1
             active.append(slot)
 
         for env in self.envs[: min(len(self.envs), req.episodes)]:
@@ -358,6 +400,7 @@ class RolloutWorker:
                     actions[opp_role] = int(slot.policies[opp_role][1].act(slot.obs[opp_role][None], slot.rng)[0][0])
                 slot.resp_actions.append(actions["responder"])
                 slot.resp_acting.append(slot.can_act["responder"])
+                shooter_could = slot.can_act["initiator"]
                 next_obs, rew, term, trunc, infos = slot.env.step(actions)
                 next_crit = slot.env.critic_state() if crit is not None else None
                 for r in lives:
@@ -366,16 +409,55 @@ class RolloutWorker:
                                           slot.offsets[r], None if crit is None else crit[i], next_crit))
                 slot.obs = next_obs
                 slot.can_act = {r: bool(infos[r]["can_act"]) for r in ROLES}
+                if req.strike_branches and slot.branch < 0 and shooter_could and self._at_strike(slot):
+                    slot.strike = self._strike(slot)
             for slot in [s for s in active if not s.env.agents]:
                 active.remove(slot)
-                done.append((slot.index, slot.steps, self._stats(slot)))
-                if started < req.episodes:
+                if slot.branch < 0:
+                    done.append(((slot.index, 0), slot.steps, self._stats(slot)))
+                    if slot.strike is not None:
+                        branches.extend((slot.index, b, slot.strike) for b in range(req.strike_branches))
+                        slot.strike = None
+                else:
+                    done.append(((slot.index, 1 + slot.branch), slot.steps, None))
+                    res = slot.env.result()
+                    branch_saves += res.outcome != "goal"
+                    branch_sim += res.sim_steps - slot.branch_from
+                if branches or started < req.episodes:
                     start(slot)
         done.sort(key=lambda d: d[0])
         batches = {r: self._to_batch([d[1][r] for d in done], pol) for r, pol in lives.items()}
-        head = CollectStats(role=role, episodes=tuple(d[2] for d in done), steps=len(batches[role]),
-                            worker=self.index, wall_s=time.perf_counter() - t0)
+        stats = tuple(d[2] for d in done if d[2] is not None)
+        head = CollectStats(role=role, episodes=stats, steps=len(batches[role]), worker=self.index,
+                            wall_s=time.perf_counter() - t0, branches=len(done) - len(stats),
+                            branch_saves=branch_saves, branch_sim_steps=branch_sim)
         return head, batches if req.opponent_learns else batches[role]
+
+    @staticmethod
+    def _at_strike(slot: _Slot) -> bool:
+        """The decision just taken was the shooter's last that could act, the episode goes on, and the keeper
+        can act and still holds its ready stance (no cover in force)."""
+        env = slot.env
+        return (bool(env.agents) and not slot.can_act["initiator"] and slot.can_act["responder"]
+                and env.state.keeper_cmd.mode == "defer")
+
+    @staticmethod
+    def _strike(slot: _Slot) -> _Strike:
+        pols = {r: (ref, pol if not ref.scripted else copy.deepcopy(pol)) for r, (ref, pol) in slot.policies.items()}
+        return _Strike(slot.env.snapshot(), dict(slot.obs), dict(slot.can_act), pols, dict(slot.offsets),
+                       list(slot.resp_actions), list(slot.resp_acting))
+
+    @staticmethod
+    def _begin_branch(slot: _Slot, index: int, branch: int, strike: _Strike, seed: int) -> None:
+        """Continue episode ``index`` of a request from its strike, as branch ``branch`` (see :meth:`collect`)."""
+        slot.index, slot.branch, slot.strike = index, branch, None
+        slot.rng = np.random.default_rng(np.random.SeedSequence([episode_seed(seed, index), 1 + branch]))
+        slot.env.restore(strike.snap)
+        slot.branch_from = strike.snap.episode.sim_steps
+        slot.policies = {r: (ref, pol if not ref.scripted else copy.deepcopy(pol))
+                         for r, (ref, pol) in strike.policies.items()}
+        slot.obs, slot.can_act, slot.offsets = dict(strike.obs), dict(strike.can_act), dict(strike.offsets)
+        slot.resp_actions, slot.resp_acting = list(strike.resp_actions), list(strike.resp_acting)
 
     @staticmethod
     def _act_live(live: TorchPolicy, role: str, active: list[_Slot], crit: np.ndarray | None

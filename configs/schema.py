@@ -317,6 +317,10 @@ class LeagueConfig:
                                     "meta-strategy, outside the payoff matrix; 0: none)")
     scripted_initiators: tuple[Literal["nominal", "feint", "reactive"], ...] = _f(
         ("reactive",), "the scripted initiators (actors.scripted) that scripted_share is spread over, evenly")
+    strike_branches: int = _f(0, "in each responder training episode whose keeper is still ready when the "
+                                 "shooter's body can no longer change the strike, replay the rest this many "
+                                 "more times from a snapshot there, the keeper sampling anew (more samples of "
+                                 "the post-strike choice; 0: none; actors.rollout.RolloutWorker.collect)")
     # --- payoff uncertainty, physical traces, exploitability (issue 10)
     max_cell_halfwidth: float = _f(0.2, "a payoff cell whose Jeffreys 95 % interval is wider than this "
                                         "(half-width, save-rate units) is played eval_episodes more before "
@@ -343,6 +347,7 @@ class LeagueConfig:
         check(self.responder_episodes_per_iter is None or self.responder_episodes_per_iter >= 1,
               "responder_episodes_per_iter", "must be >= 1 (or null)")
         check(self.self_play_episodes >= 0, "self_play_episodes", "must be >= 0")
+        check(self.strike_branches >= 0, "strike_branches", "must be >= 0")
         check(self.keep_checkpoints >= 1, "keep_checkpoints", "must be >= 1")
         check(0.0 <= self.scripted_share < 1.0, "scripted_share", "must be in [0, 1)")
         check(len(self.scripted_initiators) >= 1 and len(set(self.scripted_initiators)) == len(self.scripted_initiators),

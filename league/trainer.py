@@ -103,6 +103,9 @@ class IterationReport:
     live_save_rate: float = math.nan
     scripted_save_rate: float = math.nan
     """Save rate of the responder's training episodes against the scripted initiators (league.scripted_share)."""
+    strike_branches: int = 0
+    strike_branch_save_rate: float = math.nan
+    """Strike branches the responder played (league.strike_branches), and the share of them saved."""
     switches_per_episode: float = math.nan
     responder_action_std: float = math.nan
     episodes: int = 0
@@ -156,15 +159,15 @@ def _shares(episodes: int, workers: int) -> list[int]:
 
 def train_iteration(group: WorkerGroup, learners: Mapping[str, LearnerHandle], opponents: Mapping[str, Mixture],
                     episodes: int | Mapping[str, int], seed: Sequence[int], progress: Any = None,
-                    names: Mapping[str, str] | None = None, explore_std: float = 0.0, self_play: int = 0
-                    ) -> tuple[dict[str, RoleResult], float]:
+                    names: Mapping[str, str] | None = None, explore_std: float = 0.0, self_play: int = 0,
+                    strike_branches: int = 0) -> tuple[dict[str, RoleResult], float]:
     """One learner iteration of every role in ``learners``: collect ``episodes`` whole episodes (or
     ``episodes[role]``) against the role's ``opponents`` (split over the workers, one request per worker and role) and ``self_play``
     episodes of the live learners against each other (both roles learn from each of those), then one PPO
     update per role on its batches (the updates run at the same time when the learners are actors).
     ``seed`` parts and the role and worker index seed each request; ``names`` name the learners for the
     workers' caches (default ``live``); ``explore_std`` is the std of the live policies' per-episode logit
-    offsets. Returns per-role results (a self-play head is in both roles' ``heads``: the same object) and
+    offsets; the responder's requests play ``strike_branches`` (:class:`actors.rollout.CollectRequest`). Returns per-role results (a self-play head is in both roles' ``heads``: the same object) and
     the collection seconds."""
     names = names or {}
     w = group.num_workers
@@ -179,7 +182,8 @@ def train_iteration(group: WorkerGroup, learners: Mapping[str, LearnerHandle], o
         for i, n in enumerate(_shares(n_role, w)):
             if n > 0:
                 reqs.append(CollectRequest(role=role, episodes=n, seed=derive_seed(*seed, r, i), live=lives[role],
-                                           opponents=opponents[role], explore_std=explore_std))
+                                           opponents=opponents[role], explore_std=explore_std,
+                                           strike_branches=strike_branches if role == "responder" else 0))
     for i, n in enumerate(_shares(self_play, w)):
         if n > 0:
             reqs.append(CollectRequest(role=ROLES[0], episodes=n, seed=derive_seed(*seed, len(ROLES), i),
@@ -265,7 +269,8 @@ class LeagueTrainer:
         per_role = {role: league.episodes_of(role) for role in ROLES}
         results, collect_s = train_iteration(self.group, self.learners, opponents, per_role,
                                              (self.cfg.seed, 2, iteration), self.progress, explore_std=explore,
-                                             self_play=league.self_play_episodes)
+                                             self_play=league.self_play_episodes,
+                                             strike_branches=league.strike_branches)
         rep = IterationReport(collect_s=collect_s, update_s=time.perf_counter() - t0 - collect_s)
         rep.learner = {role: res.metrics for role, res in results.items() if res.metrics}
         heads = unique_heads(results)
@@ -276,6 +281,9 @@ class LeagueTrainer:
         rep.env_steps = sum(h.sim_steps for h in heads)
         if eps:
             rep.live_save_rate = float(np.mean([e.saved for e in eps]))
+        rep.strike_branches = sum(h.branches for h in results["responder"].heads)
+        if rep.strike_branches:
+            rep.strike_branch_save_rate = sum(h.branch_saves for h in results["responder"].heads) / rep.strike_branches
         if league.scripted_share > 0:
             rep.scripted_save_rate = scripted_save_rate(results["responder"].heads)
         init_eps = [e for h in results["initiator"].heads for e in h.episodes]
