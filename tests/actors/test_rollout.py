@@ -173,3 +173,102 @@ def test_a_privileged_critic_reads_the_simulator_state_and_leaves_the_actions_al
     aim_in_force = priv.critic_obs[first][1:, INIT_FRAME_DIM - 2]
     acted = priv.mask[first][:-1]
     np.testing.assert_allclose(aim_in_force[acted], centers[priv.actions[first][:-1][acted]])
+
+
+def _keeper(worker: RolloutWorker, cfg: RunConfig, bias: tuple[float, ...] | None, version: int) -> PolicyRef:
+    """The responder's live policy at ``version`` (workers cache weights by version); ``bias`` sets its hazard
+    head's output bias (weights zeroed): u0 = -20 never commits, [20, 20, -20] commits at once to region 0."""
+    import torch
+
+    learner = PPOLearner(worker.specs["responder"], cfg.learner, total_updates=1, seed=0)
+    if bias is not None:
+        with torch.no_grad():
+            learner.model.actor[-1].weight.zero_()
+            learner.model.actor[-1].bias.copy_(torch.tensor(bias))
+    return PolicyRef("responder", -1, version, Stored(value=learner.weights()), learner="live")
+
+
+def _segments(batch) -> list[slice]:
+    ends = np.flatnonzero(batch.segment_ends)
+    return [slice(int(a), int(b) + 1) for a, b in zip(np.r_[0, ends[:-1] + 1], ends, strict=True)]
+
+
+@pytest.fixture(scope="module")
+def struck():
+    cfg = load(RunConfig, "configs/smoke.yaml", ["env.timing.history_len=2"])
+    return cfg, RolloutWorker(cfg.env, cfg.learner, num_envs=2)
+
+
+def _branched(worker, keeper, episodes=3, branches=2, seed=5):
+    nominal = Mixture.of(PolicyRef("initiator", scripted="nominal"))
+    return worker.collect(CollectRequest("responder", episodes, seed=seed, live=keeper, opponents=nominal,
+                                         strike_branches=branches))
+
+
+def test_strike_branches_replay_a_ready_keepers_episode_from_the_strike(struck):
+    """Real skills, a keeper that never commits (so every replay acts as the episode did): each episode is
+    followed by B segments that start at one of its post-strike decisions, where the shooter could no longer
+    act, and repeat its rest bit-exactly (the snapshot restores physics, skills, bookkeeping and the env's
+    noise); the stats hold the episodes only, the physics steps count the branches too."""
+    cfg, worker = struck
+    head, batch = _branched(worker, _keeper(worker, cfg, (-20.0, 0.0, 0.0), 1))
+    segs = _segments(batch)
+    assert len(head.episodes) == 3 and head.branches == 3 * 2 and len(segs) == 3 + 3 * 2
+    assert head.sim_steps > sum(e.sim_steps for e in head.episodes) and head.branch_sim_steps > 0
+    assert head.branch_saves == 2 * sum(e.saved for e in head.episodes)
+    for e, ep in enumerate(head.episodes):
+        main, tails = segs[3 * e], segs[3 * e + 1: 3 * e + 3]
+        assert main.stop - main.start == len(ep.responder_actions)
+        for tail in tails:
+            n = tail.stop - tail.start
+            assert 0 < n < len(ep.responder_actions) and batch.mask[tail.start]
+            strike = main.stop - n
+            for f in ("obs", "rewards", "dones", "actions"):
+                np.testing.assert_array_equal(getattr(batch, f)[tail], getattr(batch, f)[strike:main.stop])
+        # the first branched decision is the first after the shooter's last that could act: the strike
+        assert len(ep.responder_actions) - n == pytest.approx(ep.t_contact * cfg.env.timing.decision_hz, abs=3)
+
+
+def test_a_keeper_committed_before_the_strike_is_not_branched(struck):
+    cfg, worker = struck
+    head, batch = _branched(worker, _keeper(worker, cfg, (20.0, 20.0, -20.0), 2))
+    assert head.branches == 0 and head.branch_sim_steps == 0 and batch.segment_ends.sum() == 3
+    assert all(e.responder_in_force()[0] == 1 for e in head.episodes)
+
+
+def test_strike_branches_do_not_depend_on_how_many_envs_a_worker_steps(struck):
+    cfg, _ = struck
+    out = []
+    for n_envs in (1, 3):
+        worker = RolloutWorker(cfg.env, cfg.learner, num_envs=n_envs)
+        out.append(_branched(worker, _keeper(worker, cfg, None, 3), episodes=4, branches=3, seed=9))
+    (h1, b1), (h3, b3) = out
+    assert h1.branches == h3.branches > 0
+    np.testing.assert_array_equal(b1.segment_ends, b3.segment_ends)
+    np.testing.assert_array_equal(b1.actions, b3.actions)
+    np.testing.assert_array_equal(b1.obs, b3.obs)
+
+
+def test_each_strike_branch_samples_from_its_own_stream(struck):
+    """Branch b of episode i draws from a mix of the episode's seed and b: not the episode's own stream (the
+    replays would then copy its choices) nor another branch's."""
+    from actors.rollout import _Slot, _Strike, episode_seed
+
+    cfg, worker = struck
+    slot = _Slot(worker.envs[0])
+    slot.obs, _ = slot.env.reset(seed=1)
+    strike = _Strike(slot.env.snapshot(), slot.obs, {"initiator": False, "responder": True}, {}, {}, [], [])
+    draws = []
+    for b in (0, 1):
+        RolloutWorker._begin_branch(slot, 2, b, strike, seed=5)
+        draws.append(slot.rng.random(4))
+    episode = np.random.default_rng(episode_seed(5, 2)).random(4)
+    assert not np.array_equal(draws[0], draws[1]) and not np.array_equal(draws[0], episode)
+
+
+def test_strike_branches_are_for_the_responder_only(struck):
+    cfg, worker = struck
+    live = _policy(worker, "initiator", 1)
+    with pytest.raises(ValueError, match="strike_branches"):
+        worker.collect(CollectRequest("initiator", 1, seed=0, live=live, strike_branches=1,
+                                      opponents=Mixture.of(_policy(worker, "responder", 2, learner=""))))

@@ -89,6 +89,20 @@ def test_self_play_episodes_train_both_roles_and_count_once(tmp_path):
         assert all(a > b for a, b in zip(steps[d], steps[plain], strict=True)), (role, steps)
 
 
+def test_strike_branches_reach_the_responders_training_and_its_metrics(tmp_path):
+    """league.strike_branches: the keeper's training episodes that reach the strike with it still ready are
+    replayed from there; the replays are logged per iteration and join the responder's batch only."""
+    d = tmp_path / "sb"                                               # real skills: the hold shooter never kicks
+    proc = run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(d), "league.record_eval=0",
+               "league.iterations=1", "league.exploit_iterations=0", "league.strike_branches=2")
+    assert proc.returncode == 0, proc.stderr
+    (line,) = [json.loads(s) for s in (d / "metrics.jsonl").read_text().splitlines()]
+    assert line["strike_branches"] > 0 and line["strike_branches"] % 2 == 0, line
+    assert 0.0 <= line["strike_branch_save_rate"] <= 1.0
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["episodes"] == 4 * 2                                # replays are not episodes
+
+
 def test_the_responder_learns_with_its_own_entropy_coefficient(tmp_path):
     """learner.responder_entropy_scale reaches the league's responder learner and only it."""
     d = tmp_path / "ent"

@@ -107,6 +107,22 @@ def test_each_role_may_train_on_its_own_number_of_episodes():
     assert [n for role, n, _ in split if role == "responder"] == [4, 4]
 
 
+def test_strike_branches_go_to_the_responders_requests_only():
+    """league.strike_branches: the responder's requests ask for them, the initiator's and self-play's do not
+    (a self-play request is the initiator's; branching it would replay the shooter's learner too)."""
+    from actors.workers import Stored
+
+    group = _Group(lose=set())
+    learners = {"initiator": _Learner(), "responder": _Learner()}
+    for role in learners:
+        learners[role].call = lambda name, role=role: {"version": 3, "weights": Stored(value=role)}[name]
+    train_iteration(group, learners, {"initiator": None, "responder": None}, episodes=2, seed=(0, 2, 1),
+                    self_play=2, strike_branches=3)
+    assert [(r.role, r.opponent_learns, r.strike_branches) for r in group.requests] == [
+        ("initiator", False, 0), ("initiator", False, 0), ("responder", False, 3), ("responder", False, 3),
+        ("initiator", True, 0), ("initiator", True, 0)]
+
+
 def test_scripted_share_spreads_the_responders_opponents_over_the_scripted_initiators():
     """league.scripted_share: that share of the responder's training opponents are the scripted initiators
     (evenly), the rest the meta-strategy's members in their proportions; the feint switches at the decision
