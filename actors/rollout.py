@@ -266,6 +266,11 @@ class _Strike:
     resp_acting: list[bool]
 
 
+def _own_copies(policies: dict[str, tuple[PolicyRef, GamePolicy]]) -> dict[str, tuple[PolicyRef, GamePolicy]]:
+    """``policies`` with each scripted one copied (they keep per-episode state); learned ones are shared."""
+    return {r: (ref, copy.deepcopy(pol) if ref.scripted else pol) for r, (ref, pol) in policies.items()}
+
+
 class RolloutWorker:
     """See the module docstring."""
 
@@ -443,8 +448,7 @@ class RolloutWorker:
 
     @staticmethod
     def _strike(slot: _Slot) -> _Strike:
-        pols = {r: (ref, pol if not ref.scripted else copy.deepcopy(pol)) for r, (ref, pol) in slot.policies.items()}
-        return _Strike(slot.env.snapshot(), dict(slot.obs), dict(slot.can_act), pols, dict(slot.offsets),
+        return _Strike(slot.env.snapshot(), dict(slot.obs), dict(slot.can_act), _own_copies(slot.policies), dict(slot.offsets),
                        list(slot.resp_actions), list(slot.resp_acting))
 
     @staticmethod
@@ -454,8 +458,7 @@ class RolloutWorker:
         slot.rng = np.random.default_rng(np.random.SeedSequence([episode_seed(seed, index), 1 + branch]))
         slot.env.restore(strike.snap)
         slot.branch_from = strike.snap.episode.sim_steps
-        slot.policies = {r: (ref, pol if not ref.scripted else copy.deepcopy(pol))
-                         for r, (ref, pol) in strike.policies.items()}
+        slot.policies = _own_copies(strike.policies)
         slot.obs, slot.can_act, slot.offsets = dict(strike.obs), dict(strike.can_act), dict(strike.offsets)
         slot.resp_actions, slot.resp_acting = list(strike.resp_actions), list(strike.resp_acting)
 

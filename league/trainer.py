@@ -167,8 +167,9 @@ def train_iteration(group: WorkerGroup, learners: Mapping[str, LearnerHandle], o
     update per role on its batches (the updates run at the same time when the learners are actors).
     ``seed`` parts and the role and worker index seed each request; ``names`` name the learners for the
     workers' caches (default ``live``); ``explore_std`` is the std of the live policies' per-episode logit
-    offsets; the responder's requests play ``strike_branches`` (:class:`actors.rollout.CollectRequest`). Returns per-role results (a self-play head is in both roles' ``heads``: the same object) and
-    the collection seconds."""
+    offsets; the responder's requests play ``strike_branches`` (:class:`actors.rollout.CollectRequest`).
+    Returns per-role results (a self-play head is in both roles' ``heads``: the same object) and the
+    collection seconds."""
     names = names or {}
     w = group.num_workers
     if self_play and set(learners) != set(ROLES):
