@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -244,16 +243,6 @@ def _commit() -> str:
         return "unknown"
 
 
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def goals(result: dict[str, object]) -> dict[str, bool | None]:
     met: dict[str, bool | None] = {}
     for key, op, bound in GOALS:
@@ -292,12 +281,12 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
+    from common.host import host
+
     t0 = time.perf_counter()
     result, errors = run(QUICK if args.quick else FULL, only, log)
     result["goals_met"] = goals(result)
-    result["meta"] = {"quick": args.quick, "commit": _commit(), "cpu_count": os.cpu_count(),
-                      "machine": f"{platform.system()} {platform.machine()}, {_cpu()}",
-                      "python": platform.python_version(), "wall_s": round(time.perf_counter() - t0, 1),
+    result["meta"] = {"quick": args.quick, "commit": _commit(), **host(), "wall_s": round(time.perf_counter() - t0, 1),
                       "load_avg_1m": round(os.getloadavg()[0], 2)}
     result["errors"] = errors
     width = max(len(k) for k in KEYS)

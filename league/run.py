@@ -38,6 +38,7 @@ from actors.env import CRITIC_STATE_DIM, INIT_FRAME_DIM, RESP_FRAME_BASE_DIM
 from actors.rollout import ROLES, Mixture
 from actors.workers import WorkerFailure, WorkerGroup
 from common.cli import OneLineParser, interrupted_exit, stop_on_sigterm
+from common.host import host
 from configs.loader import ConfigError, dump, exit_on_config_error, load, to_dict
 from configs.schema import LearnerConfig, RunConfig
 from league.checkpoint import (
@@ -366,6 +367,7 @@ def summary(lg: League, wall: float, mode: str, exploit: dict[str, Any] | None, 
         "exploitability": exploit,
         "learner_placement": "actor" if lg.remote_learners else "driver",
         "wall_s": round(wall, 2), "time_s": time_split(lg.run_dir / "metrics.jsonl", exploit_s), "mode": mode,
+        "host": host(),
     }
 
 

@@ -1,6 +1,7 @@
 """league.run end to end on tiny configs: run directory, split-run equivalence, bad input."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -53,6 +54,7 @@ def test_local_run_writes_the_run_directory(tmp_path):
     split = summary["time_s"]                                          # where the wall time went
     assert split["collect"] == pytest.approx(sum(x["collect_s"] for x in lines), abs=0.2)
     assert split["exploit"] > 0 and sum(split.values()) <= summary["wall_s"]
+    assert summary["host"]["cpu_count"] == os.cpu_count() and summary["host"]["machine"]   # wall time's hardware
     exploit = summary["exploitability"]
     for which in ("first", "last"):
         e = exploit[which]
