@@ -1,4 +1,5 @@
-# The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores; not met, docs/RESULTS.md).
+# The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores: 539 s on one
+# 2-core machine, 1,331 s on a slower one, docs/RESULTS.md).
 # `make run` trains the frozen intent estimator into runs/estimator-all first if it is missing. It is trained on
 # every decision of the nominal episodes, post-contact ones included (learner.estimator_samples: all): the keeper
 # reads its ŷ at every decision, and with an estimator that had seen pre-contact histories only some keepers
