@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import platform
 import shlex
 import subprocess
@@ -53,6 +52,7 @@ import numpy as np
 from analysis import repro_reactive as rx
 from analysis import repro_report as rr
 from common.cli import run_cli
+from common.host import host
 from configs.loader import ConfigError, dump, load
 from configs.schema import RunConfig
 
@@ -328,9 +328,11 @@ def _results(ns: argparse.Namespace, argv: Sequence[str], b: Budget, cfg: RunCon
                    "dagger": paper.readability_episodes + paper.dagger_episodes * paper.dagger_rounds,
                    "matches": len(CELLS) * paper.match_episodes + paper.replay_episodes * (len(paper.betas) - 1)}
     cmd = "python -m analysis.reproduce " + " ".join(shlex.quote(a) for a in argv)
+    machine = host()                        # the same record league.run's summary.json and the benchmarks carry
     results = {
         "run": {"budget": b.name, "command": cmd, "commit": ns.commit, "wall_s": wall_s, "workers": workers,
-                "backend": backend, "machine": f"{platform.node()} ({os.cpu_count()} CPUs)", "config": ns.config,
+                "backend": backend, "machine": f"{platform.node()}: {machine['machine']} ({machine['cpu_count']} CPUs)",
+                "host": machine, "config": ns.config,
                 "seed": cfg.seed, "phases": phases},
         "estimator": est, "probe": probe_sum,
         "readability": {"bins": [{"lo": x.lo, "hi": x.hi, "lead_s": x.lead, "accuracy": rr.count_json(x.count),

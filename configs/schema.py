@@ -376,9 +376,12 @@ class WorkersConfig:
     ray_address: str = _f("auto", "Ray address: auto (connect if a cluster is up, else start local), local (always a "
                           "private instance, never joining a cluster already on this machine) or host:port")
     max_restarts: int = _f(3, "restarts allowed per worker before the run fails")
+    connect_timeout_s: float = _f(180.0, "seconds the Ray connect (or local start) may take before the program "
+                                  "exits with one line; Ray retries a cluster that went away mid-connect without end")
 
     def __post_init__(self) -> None:
         check(self.num_workers >= 1, "num_workers", "must be >= 1")
+        check(self.connect_timeout_s > 0, "connect_timeout_s", "must be > 0")
         check(self.envs_per_worker >= 1, "envs_per_worker", "must be >= 1")
         check(self.cpus_per_worker > 0, "cpus_per_worker", "must be > 0")
         check(self.max_restarts >= 0, "max_restarts", "must be >= 0")

@@ -17,7 +17,11 @@ from __future__ import annotations
 
 import os
 import socket
+import sys
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from actors.rollout import RolloutWorker
@@ -97,14 +101,44 @@ def connect_ray(cfg: RunConfig) -> str:
     local one;
     ``local``: always a private instance, whatever else runs on this machine).
 
-    Returns a one-line description. An explicit address that does not answer is a :class:`ConfigError`.
+    Returns a one-line description. An explicit address that does not answer is a :class:`ConfigError`; a
+    connect still unfinished after ``workers.connect_timeout_s`` ends the process (:func:`_deadline`).
     SIGTERM stays the program's (:func:`common.cli.stop_on_sigterm`), not Ray's fatal-signal handler.
     """
     _use_cluster_token()                     # must precede the first `import ray` (read at import)
     try:
-        return _connect_ray(cfg)
+        with _deadline(cfg.workers.connect_timeout_s, cfg.workers.ray_address):
+            return _connect_ray(cfg)
     finally:
         stop_on_sigterm()
+
+
+#: Exit code of a program whose Ray connect ran past ``workers.connect_timeout_s``.
+EXIT_NO_CLUSTER = 3
+
+
+@contextmanager
+def _deadline(seconds: float, address: str) -> Iterator[None]:
+    """End the process with one line if the body has not finished within ``seconds``.
+
+    ``ray.init`` joining a cluster whose head stops during the join retries it without end, and Ray's own
+    SIGTERM handler is installed by then, so neither the user's ``kill`` nor this program can stop it from the
+    main thread. A watcher thread can: ``os._exit`` leaves files as they are (a run directory being resumed
+    keeps its checkpoints; nothing is written after the last one).
+    """
+    done = threading.Event()
+
+    def watch() -> None:
+        if not done.wait(seconds):
+            print(f"error: workers.ray_address={address!r}: Ray did not finish connecting within {seconds:g} s "
+                  "(workers.connect_timeout_s); is the cluster still up?", file=sys.stderr, flush=True)
+            os._exit(EXIT_NO_CLUSTER)
+
+    threading.Thread(target=watch, name="ray-connect-deadline", daemon=True).start()
+    try:
+        yield
+    finally:
+        done.set()
 
 
 def _connect_ray(cfg: RunConfig) -> str:
@@ -132,4 +166,4 @@ def _connect_ray(cfg: RunConfig) -> str:
     return f"ray: started a local instance with {cpus} CPUs"
 
 
-__all__ = ["Lost", "Progress", "WorkerFailure", "connect_ray", "make_rollout_group"]
+__all__ = ["EXIT_NO_CLUSTER", "Lost", "Progress", "WorkerFailure", "connect_ray", "make_rollout_group"]

@@ -40,6 +40,7 @@ def test_tiny_budget_end_to_end(tmp_path, capsys) -> None:
     r = json.loads((out / "results.json").read_text())
     assert r["estimator"]["trained_here"] is True and (out / "estimator" / "estimator.json").is_file()
     assert r["run"]["budget"] == "tiny" and r["beta_replay"]["betas"] == [0.8, 1.0]
+    assert r["run"]["host"]["machine"] in r["run"]["machine"]       # the CPU model beside the wall time
     assert set(r["responders"]) == {"A/nominal", "A/feint", "D/nominal", "D/feint", "early/feint", "A/reactive",
                                     "D/reactive", "E/reactive", "F/reactive"}
     assert set(r["reactive"]) == {"A", "D", "E", "F"} and len(r["reactive"]["E"]["cumulative_save"]) == 1
