@@ -25,6 +25,8 @@ from collections.abc import Callable
 from typing import NoReturn
 
 EXIT_USAGE = 2
+#: A program whose Ray connect ran past ``workers.connect_timeout_s`` (:func:`league.workers.connect_ray`).
+EXIT_NO_CLUSTER = 3
 #: The shell's code for a program stopped by SIGINT (128 + 2).
 EXIT_INTERRUPTED = 130
 #: The shell's code for a program stopped by SIGTERM (128 + 15).
@@ -79,5 +81,5 @@ def run_cli(prog: str, main: Callable[[], int | None]) -> int:
         return code
 
 
-__all__ = ["EXIT_INTERRUPTED", "EXIT_TERMINATED", "EXIT_USAGE", "OneLineParser", "Terminated", "interrupted_exit",
+__all__ = ["EXIT_INTERRUPTED", "EXIT_NO_CLUSTER", "EXIT_TERMINATED", "EXIT_USAGE", "OneLineParser", "Terminated", "interrupted_exit",
            "run_cli", "stop_on_sigterm"]

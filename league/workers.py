@@ -26,7 +26,7 @@ from pathlib import Path
 
 from actors.rollout import RolloutWorker
 from actors.workers import CODE_ROOT, Lost, WorkerFailure, WorkerGroup, WorkerSpec, ray_runtime_env
-from common.cli import stop_on_sigterm
+from common.cli import EXIT_NO_CLUSTER, stop_on_sigterm
 from configs.loader import ConfigError
 from configs.schema import RunConfig
 
@@ -113,10 +113,6 @@ def connect_ray(cfg: RunConfig) -> str:
         stop_on_sigterm()
 
 
-#: Exit code of a program whose Ray connect ran past ``workers.connect_timeout_s``.
-EXIT_NO_CLUSTER = 3
-
-
 @contextmanager
 def _deadline(seconds: float, address: str) -> Iterator[None]:
     """End the process with one line if the body has not finished within ``seconds``.
@@ -166,4 +162,4 @@ def _connect_ray(cfg: RunConfig) -> str:
     return f"ray: started a local instance with {cpus} CPUs"
 
 
-__all__ = ["EXIT_NO_CLUSTER", "Lost", "Progress", "WorkerFailure", "connect_ray", "make_rollout_group"]
+__all__ = ["Lost", "Progress", "WorkerFailure", "connect_ray", "make_rollout_group"]
