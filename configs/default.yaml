@@ -1,5 +1,6 @@
-# The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores: 539 s on one
-# 2-core machine, 1,331 s on a slower one, docs/RESULTS.md).
+# The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores, not met on stop 29's
+# machine: 1,861 s; that machine ran 2.1× slower per physics step than the one where the 32-episode default took
+# 539 s, docs/RESULTS.md "League").
 # `make run` trains the frozen intent estimator into runs/estimator-all first if it is missing. It is trained on
 # every decision of the nominal episodes, post-contact ones included (learner.estimator_samples: all): the keeper
 # reads its ŷ at every decision, and with an estimator that had seen pre-contact histories only some keepers
@@ -33,7 +34,7 @@ learner:
   placement: actor          # one learner actor per role (in-process with --local)
 league:
   iterations: 30
-  episodes_per_iter: 32     # per role and iteration
+  episodes_per_iter: 64     # per role and iteration; 32 met the save target at 3 of 6 seeds, 64 at 6 of 6
   snapshot_every: 5
   archive_every: 10
   meta_solver: nash
