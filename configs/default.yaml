@@ -1,6 +1,6 @@
 # The embedded default: a real, short league on one machine (target ≤ 15 min on 2 cores, not met on stop 29's
-# machine: 1,861 s; that machine ran 2.1× slower per physics step than the one where the 32-episode default took
-# 539 s, docs/RESULTS.md "League").
+# and stop 30's machines: 1,861 s and 1,877 s; they ran 2.1× and 2.2× slower per physics step than the one where
+# the 32-episode default took 539 s, docs/RESULTS.md "League").
 # `make run` trains the frozen intent estimator into runs/estimator-all first if it is missing. It is trained on
 # every decision of the nominal episodes, post-contact ones included (learner.estimator_samples: all): the keeper
 # reads its ŷ at every decision, and with an estimator that had seen pre-contact histories only some keepers
