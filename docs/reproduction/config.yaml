@@ -48,7 +48,7 @@ env:
   estimator: runs/estimator
   wait_action: keep
 learner:
-  lr: 0.003
+  lr: 0.001
   lr_schedule: linear
   gamma: 0.99
   gae_lambda: 0.98
@@ -76,8 +76,10 @@ learner:
   estimator_samples: pre_contact
   value_norm: true
   entropy_coef_end: 0.0
+  responder_entropy_scale: 1.0
   explore_logit_std: 0.0
   responder_head: hazard
+  critic: history
   placement: actor
   device: cpu
 league:
@@ -90,9 +92,14 @@ league:
   replicator_lr: 0.1
   record_eval: 1
   checkpoint_every: 1
-  episodes_per_iter: 32
+  episodes_per_iter: 64
+  responder_episodes_per_iter: null
   self_play_episodes: 0
   keep_checkpoints: 3
+  scripted_share: 0.3
+  scripted_initiators:
+  - reactive
+  strike_branches: 0
   max_cell_halfwidth: 0.25
   max_cell_episodes: 24
   trace_episodes: 12
@@ -105,6 +112,7 @@ workers:
   cpus_per_worker: 1.0
   ray_address: auto
   max_restarts: 3
+  connect_timeout_s: 180.0
 logging:
   wandb: offline
   project: penalty-league
