@@ -34,7 +34,7 @@ learner:
   placement: actor          # one learner actor per role (in-process with --local)
 league:
   iterations: 30
-  episodes_per_iter: 64     # per role and iteration; 32 met the save target at 3 of 6 seeds, 64 at 6 of 6
+  episodes_per_iter: 64     # per role and iteration; 32 met the save target at 3 of 6 seeds, 64 at 7 of 8
   snapshot_every: 5
   archive_every: 10
   meta_solver: nash
