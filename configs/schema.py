@@ -14,6 +14,8 @@ from typing import Literal
 
 from configs.loader import ConfigError, check
 
+EXPLOIT_INITS = ("fresh", "latest", "best")     # league.exploit_init: where a best response starts (league.exploit)
+
 
 def _f(default, help: str):  # noqa: A002 - "help" reads best in field declarations
     return field(default=default, metadata={"help": help})
@@ -330,9 +332,11 @@ class LeagueConfig:
                                  "each iteration, for the physical-trace metrics (0: none)")
     exploit_iterations: int = _f(8, "PPO iterations of each best response when the run measures the "
                                     "exploitability of its first and last meta-strategy (0: not measured)")
-    exploit_init: str = _f("fresh", "where each best response starts: fresh (a new network) or latest (the "
-                                    "pool's newest member of its role, then trained against the frozen "
-                                    "meta-strategy: a tighter lower bound for the same budget)")
+    exploit_init: str = _f("fresh", "where each best response starts, then trained against the frozen "
+                                    "meta-strategy: fresh (a new network), latest (the pool's newest member "
+                                    "of its role) or best (the member of its role with the best payoff-table "
+                                    "value against the frozen opponent mixture, the newest among equals); "
+                                    "a warm start is a tighter lower bound for the same budget")
     exploit_episodes: int = _f(48, "evaluation episodes of each best response against the frozen "
                                    "meta-strategy (and of the meta-strategy against itself)")
 
@@ -357,7 +361,7 @@ class LeagueConfig:
         check(self.trace_episodes >= 0, "trace_episodes", "must be >= 0")
         check(self.exploit_iterations >= 0, "exploit_iterations", "must be >= 0")
         check(self.exploit_episodes >= 1, "exploit_episodes", "must be >= 1")
-        check(self.exploit_init in ("fresh", "latest"), "exploit_init", "must be 'fresh' or 'latest'")
+        check(self.exploit_init in EXPLOIT_INITS, "exploit_init", f"must be one of {list(EXPLOIT_INITS)}")
 
     def episodes_of(self, role: str) -> int:
         """Training episodes of ``role`` per iteration against the meta-strategy."""

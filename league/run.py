@@ -49,9 +49,8 @@ from league.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from league.exploit import exploitability
+from league.exploit import exploitability, first_meta_strategy, run_seed
 from league.learner_host import LearnerHandle, make_learner
-from league.meta import MetaStrategy
 from league.metrics import episode_metrics
 from league.payoff import PayoffTable
 from league.pool import ARCHIVE_FILE, PAYOFFS_FILE, LocalPolicyPool, PoolError, member_key
@@ -389,15 +388,14 @@ def measure_exploitability(lg: League, log: Any) -> dict[str, Any] | None:
     cfg = lg.cfg
     if cfg.league.exploit_iterations == 0:
         return None
-    sizes = {role: lg.pool.size(role) for role in ROLES}
-    first = MetaStrategy(**{role: np.eye(sizes[role])[0] for role in ROLES})
+    first = first_meta_strategy(lg.pool)
     out: dict[str, Any] = {"iterations": cfg.league.exploit_iterations, "episodes": cfg.league.exploit_episodes,
                            "init": cfg.league.exploit_init}
     for name, meta in (("first", first), ("last", lg.loop.meta_strategy)):
         log(f"exploitability of the {name} meta-strategy")
         out[name] = exploitability(cfg, policy_specs(cfg), lg.trainer.policies, meta, lg.group, lg.evaluator,
                                    cfg.league.exploit_iterations, cfg.league.exploit_episodes,
-                                   derive_seed(cfg.seed, 7), lg.remote_learners, log=log)
+                                   run_seed(cfg), lg.remote_learners, log=log)
     return out
 
 

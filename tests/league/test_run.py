@@ -83,6 +83,12 @@ def test_self_play_episodes_train_both_roles_and_count_once(tmp_path):
     assert summary["episodes"] == 3 * (4 * 2 + 3) and summary["lost_episodes"] == 0
     assert sum(summary["outcomes"]["train"].values()) == summary["episodes"]
     assert summary["exploitability"]["init"] == "latest"
+    again = subprocess.run([sys.executable, "-m", "league.exploit", str(d), "--local", "--snapshot", "both",
+                            "--json"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    again = json.loads(again.stdout)                                   # the CLI repeats what the run measured
+    assert again["init"] == "latest" and again["first"] == summary["exploitability"]["first"]
+    assert again["last"] == summary["exploitability"]["last"]
     plain = tmp_path / "plain"
     assert run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(plain), *FAST).returncode == 0
     for role in ("initiator", "responder"):                            # the self-play steps joined both
