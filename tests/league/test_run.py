@@ -83,6 +83,7 @@ def test_self_play_episodes_train_both_roles_and_count_once(tmp_path):
     assert summary["episodes"] == 3 * (4 * 2 + 3) and summary["lost_episodes"] == 0
     assert sum(summary["outcomes"]["train"].values()) == summary["episodes"]
     assert summary["exploitability"]["init"] == "latest"
+    assert summary["exploitability"]["first"]["start_members"] == {"initiator": 3, "responder": 3}
     again = subprocess.run([sys.executable, "-m", "league.exploit", str(d), "--local", "--snapshot", "both",
                             "--json"], capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
