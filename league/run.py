@@ -49,7 +49,7 @@ from league.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from league.exploit import exploitability, first_meta_strategy, run_seed
+from league.exploit import exploitability, first_meta_strategy, halving_probability, run_seed
 from league.learner_host import LearnerHandle, make_learner
 from league.metrics import episode_metrics
 from league.payoff import PayoffTable
@@ -396,6 +396,7 @@ def measure_exploitability(lg: League, log: Any) -> dict[str, Any] | None:
         out[name] = exploitability(cfg, policy_specs(cfg), lg.trainer.policies, meta, lg.group, lg.evaluator,
                                    cfg.league.exploit_iterations, cfg.league.exploit_episodes,
                                    run_seed(cfg), lg.remote_learners, log=log)
+    out["p_last_le_half_first"] = halving_probability(out["first"], out["last"], run_seed(cfg))
     return out
 
 

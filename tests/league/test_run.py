@@ -90,6 +90,8 @@ def test_self_play_episodes_train_both_roles_and_count_once(tmp_path):
     again = json.loads(again.stdout)                                   # the CLI repeats what the run measured
     assert again["init"] == "latest" and again["first"] == summary["exploitability"]["first"]
     assert again["last"] == summary["exploitability"]["last"]
+    p = summary["exploitability"]["p_last_le_half_first"]
+    assert 0.0 <= p <= 1.0 and again["p_last_le_half_first"] == p
     plain = tmp_path / "plain"
     assert run("--config", "configs/smoke.yaml", "--local", "--run-dir", str(plain), *FAST).returncode == 0
     for role in ("initiator", "responder"):                            # the self-play steps joined both
