@@ -45,7 +45,8 @@ league:
   max_cell_episodes: 24
   trace_episodes: 12
   exploit_iterations: 4     # best responses warm-started from the newest members (exploit_init), then trained
-  exploit_init: latest      # against the frozen meta-strategy: fresh 8-iteration ones measured 0.000 first and last
+  exploit_init: latest      # against the frozen meta-strategy: fresh 8-iteration ones measured 0.000 first and last;
+                            # best (the table's best member) was no stronger over the eight e64 seeds (stop 31)
   exploit_episodes: 40
   record_eval: 1
 workers:
