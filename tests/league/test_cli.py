@@ -127,6 +127,10 @@ def test_exploit_against_a_scripted_shooter_trains_only_a_keeper(run_dir):
     # hold skills: every episode is a timeout, saved whatever the keeper does
     assert b["save_rate"]["n"] == 4 and b["save_rate"]["k"] == 4 and b["outcomes"]["timeout"] == 4
     assert "exploitability" not in out
+    best = _run("league.exploit", str(run_dir), "--against", "nominal", "--init", "best", "--iterations", "1",
+                "--episodes", "2", "--local", "--json")
+    assert best.returncode == 0, best.stderr
+    assert json.loads(best.stdout)["init"] == "latest"        # no payoff cells against a scripted shooter
     for args, needle in ((["--against", "lob"], "invalid choice"), (["--against", "feint"], "error:")):
         bad = _run("league.exploit", str(run_dir), *args, "--iterations", "1", "--episodes", "2", "--local")
         assert bad.returncode == 2 and needle in bad.stderr, bad.stderr
