@@ -49,7 +49,7 @@ from league.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from league.exploit import exploitability, first_meta_strategy, halving_probability, run_seed
+from league.exploit import first_meta_strategy, measure_snapshots, run_seed
 from league.learner_host import LearnerHandle, make_learner
 from league.metrics import episode_metrics
 from league.payoff import PayoffTable
@@ -388,16 +388,12 @@ def measure_exploitability(lg: League, log: Any) -> dict[str, Any] | None:
     cfg = lg.cfg
     if cfg.league.exploit_iterations == 0:
         return None
-    first = first_meta_strategy(lg.pool)
-    out: dict[str, Any] = {"iterations": cfg.league.exploit_iterations, "episodes": cfg.league.exploit_episodes,
-                           "init": cfg.league.exploit_init}
-    for name, meta in (("first", first), ("last", lg.loop.meta_strategy)):
-        log(f"exploitability of the {name} meta-strategy")
-        out[name] = exploitability(cfg, policy_specs(cfg), lg.trainer.policies, meta, lg.group, lg.evaluator,
-                                   cfg.league.exploit_iterations, cfg.league.exploit_episodes,
-                                   run_seed(cfg), lg.remote_learners, log=log)
-    out["p_last_le_half_first"] = halving_probability(out["first"], out["last"], run_seed(cfg))
-    return out
+    metas = {"first": first_meta_strategy(lg.pool), "last": lg.loop.meta_strategy}
+    return {"iterations": cfg.league.exploit_iterations, "episodes": cfg.league.exploit_episodes,
+            "init": cfg.league.exploit_init,
+            **measure_snapshots(cfg, policy_specs(cfg), lg.trainer.policies, metas, lg.group, lg.evaluator,
+                                cfg.league.exploit_iterations, cfg.league.exploit_episodes, run_seed(cfg),
+                                lg.remote_learners, log)}
 
 
 # ----------------------------------------------------------------------------------------------- main
