@@ -198,7 +198,13 @@ class LearnerConfig:
     """Game-level PPO (one learner per role)."""
 
     lr: float = _f(3e-4, "Adam learning rate at the start")
-    lr_schedule: Literal["constant", "linear"] = _f("linear", "learning-rate schedule over the run")
+    lr_schedule: Literal["constant", "linear", "adaptive"] = _f(
+        "linear", "learning-rate schedule over the run: constant, linear (to 0 at the last update) or adaptive "
+        "(held near desired_kl: learners.ppo.adapted_lr)")
+    desired_kl: float = _f(0.003, "adaptive schedule: the KL between the behaviour and the updated policy wanted per "
+                                  "update; after an update whose mean approx KL is under half of it the lr is "
+                                  "multiplied by 1.5, over twice it divided by 1.5, within lr_range")
+    lr_range: tuple[float, float] = _f((1e-5, 1e-2), "adaptive schedule: the lowest and highest learning rate")
     gamma: float = _f(0.99, "discount")
     gae_lambda: float = _f(0.95, "GAE λ")
     clip: float = _f(0.2, "PPO surrogate clip ε")
@@ -255,6 +261,11 @@ class LearnerConfig:
 
     def __post_init__(self) -> None:
         check(0 < self.lr < 1, "lr", "must be in (0, 1)")
+        check(self.desired_kl > 0, "desired_kl", "must be > 0")
+        check(len(self.lr_range) == 2 and 0 < self.lr_range[0] <= self.lr_range[1] < 1, "lr_range",
+              f"must be (low, high) with 0 < low <= high < 1, got {self.lr_range}")
+        check(self.lr_schedule != "adaptive" or self.lr_range[0] <= self.lr <= self.lr_range[1], "lr",
+              f"the adaptive schedule starts at lr, which must lie in lr_range {self.lr_range}, got {self.lr}")
         check(0 < self.gamma <= 1, "gamma", "must be in (0, 1]")
         check(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
         check(0 < self.clip < 1, "clip", "must be in (0, 1)")

@@ -23,7 +23,8 @@ One update on a batch (``cfg`` is a :class:`configs.schema.LearnerConfig`):
    Log-probabilities include the batch's ``logit_offsets``: with ``explore_logit_std`` > 0 the workers add a
    random offset per episode and action to the logits (temporally consistent exploration, decaying to 0 over
    the run, :func:`scheduled_exploration`), and the ratio is taken under that same distribution.
-5. The observation (and critic-state) statistics absorb the batch, the learning rate follows the schedule, version += 1.
+5. The observation (and critic-state) statistics absorb the batch, the learning rate follows the schedule
+   (``adaptive``: from the update's mean approx KL, :func:`adapted_lr`), version += 1.
 
 Determinism: the model init and the minibatch permutations come from generators seeded by ``seed``, and
 nothing else in an update draws random numbers, so two learners with the same seed fed the same batches
@@ -58,9 +59,22 @@ def scheduled_lr(cfg: LearnerConfig, update_index: int, total_updates: int) -> f
     ``constant``: ``cfg.lr``. ``linear``: ``cfg.lr · (1 − update_index / total_updates)``, i.e. from ``cfg.lr``
     at the first update down to ``cfg.lr / total_updates`` at the last; 0 for updates past the total.
     """
-    if cfg.lr_schedule == "constant":
-        return cfg.lr
-    return cfg.lr * max(0.0, 1.0 - update_index / total_updates)
+    if cfg.lr_schedule == "linear":
+        return cfg.lr * max(0.0, 1.0 - update_index / total_updates)
+    return cfg.lr   # constant; adaptive starts here and then follows adapted_lr
+
+
+def adapted_lr(cfg: LearnerConfig, lr: float, kl: float) -> float:
+    """The ``adaptive`` schedule's learning rate for the next update, after one at ``lr`` whose mean approx KL
+    was ``kl``: ×1.5 when ``kl`` < ``desired_kl``/2, ÷1.5 when ``kl`` > 2·``desired_kl``, else unchanged, and
+    kept within ``lr_range`` (the rule of rsl_rl's adaptive schedule, applied once per update instead of once
+    per minibatch). A non-finite KL (a diverged update) lowers the rate."""
+    lo, hi = cfg.lr_range
+    if not math.isfinite(kl) or kl > 2.0 * cfg.desired_kl:
+        lr = lr / 1.5
+    elif kl < 0.5 * cfg.desired_kl:
+        lr = lr * 1.5
+    return min(hi, max(lo, lr))
 
 
 def scheduled_entropy(cfg: LearnerConfig, update_index: int, total_updates: int) -> float:
@@ -136,6 +150,7 @@ class PPOLearner(Learner):
         self.generator = torch.Generator().manual_seed(self.seed + 1)
         self.version = 0
         self.num_updates = 0
+        self.lr = cfg.lr            # the adaptive schedule's rate for the next update
 
     # ------------------------------------------------------------------------------------------- value scale
     def _rescale_returns(self, returns: np.ndarray) -> tuple[float, float]:
@@ -165,7 +180,7 @@ class PPOLearner(Learner):
                              f"critic_dim {self.spec.critic_dim}")
 
         advantages, returns = compute_gae(batch, cfg.gamma, cfg.gae_lambda)
-        lr = scheduled_lr(cfg, self.num_updates, self.total_updates)
+        lr = self.lr if cfg.lr_schedule == "adaptive" else scheduled_lr(cfg, self.num_updates, self.total_updates)
         ent_coef = scheduled_entropy(cfg, self.num_updates, self.total_updates)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
@@ -239,6 +254,8 @@ class PPOLearner(Learner):
         self.version += 1
 
         metrics = {k: v / steps for k, v in sums.items()}
+        if cfg.lr_schedule == "adaptive":
+            self.lr = adapted_lr(cfg, lr, metrics["approx_kl"])
         var_ret = float(np.var(returns))
         metrics["explained_variance"] = (float(1.0 - np.var(returns - batch.values) / var_ret)
                                          if var_ret > 0 else float("nan"))
@@ -280,6 +297,7 @@ class PPOLearner(Learner):
             "spec": self.spec.to_json(),
             "version": self.version,
             "num_updates": self.num_updates,
+            "lr": self.lr,
             "model": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
             "optimizer": _to_cpu(self.optimizer.state_dict()),
             "normalizer": self.normalizer.state_dict(),
@@ -298,6 +316,7 @@ class PPOLearner(Learner):
         if self.critic_norm is not None:
             self.critic_norm.load_state_dict(state["critic_norm"])
         self.generator.set_state(state["generator"])
+        self.lr = float(state.get("lr", self.cfg.lr))   # checkpoints from before the adaptive schedule lack it
         self.version = int(state["version"])
         self.num_updates = int(state["num_updates"])
 
@@ -406,4 +425,4 @@ class TorchPolicy(GamePolicy):
         return actions, logp, v.astype(np.float32)
 
 
-__all__ = ["PPOLearner", "TorchPolicy", "scheduled_entropy", "scheduled_exploration", "scheduled_lr", "value_scale", "weights_to_model"]
+__all__ = ["PPOLearner", "TorchPolicy", "scheduled_entropy", "scheduled_exploration", "scheduled_lr", "adapted_lr", "value_scale", "weights_to_model"]

@@ -30,10 +30,13 @@ def test_defaults_are_the_paper_numbers():
     ("league.max_cell_episodes=2", "league.max_cell_episodes"),
     ("league.meta_solver=best", "league.meta_solver"),
     ("learner.responder_entropy_scale=-1", "learner.responder_entropy_scale"),
+    ("learner.desired_kl=0", "learner.desired_kl"),
+    ("learner.lr_range=[0.01,0.001]", "learner.lr_range"),
+    ("learner.lr_schedule=adaptive learner.lr=0.05", "learner.lr"),
 ])
 def test_bad_values_name_the_key(override, key):
     with pytest.raises(ConfigError) as err:
-        load(RunConfig, overrides=[override])
+        load(RunConfig, overrides=override.split())
     assert err.value.key == key
 
 

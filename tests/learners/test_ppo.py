@@ -11,7 +11,7 @@ import torch
 
 from configs.schema import LearnerConfig
 from learners.model import ActorCritic, PolicySpec, num_actions
-from learners.ppo import PPOLearner, TorchPolicy, scheduled_lr
+from learners.ppo import PPOLearner, TorchPolicy, adapted_lr, scheduled_lr
 from learners.storage import TrajectoryBatch, compute_gae
 
 SPEC = PolicySpec(obs_shape=(2, 3), n_actions=3, hidden=(16, 16))
@@ -126,6 +126,47 @@ def test_linear_lr_schedule():
     assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(2.5e-4)
     assert scheduled_lr(cfg, 10, 4) == 0.0
     assert scheduled_lr(CFG, 10, 4) == CFG.lr
+
+
+def test_adapted_lr_rule():
+    cfg = dataclasses.replace(CFG, lr=1e-3, lr_schedule="adaptive", desired_kl=0.004, lr_range=(1e-4, 2e-3))
+    assert adapted_lr(cfg, 1e-3, 0.0019) == pytest.approx(1.5e-3)       # under half the target: up
+    assert adapted_lr(cfg, 1e-3, 0.0021) == 1e-3                         # inside [½, 2] of it: kept
+    assert adapted_lr(cfg, 1e-3, 0.0079) == 1e-3
+    assert adapted_lr(cfg, 1e-3, 0.0081) == pytest.approx(1e-3 / 1.5)   # over twice: down
+    assert adapted_lr(cfg, 1e-3, float("nan")) == pytest.approx(1e-3 / 1.5)
+    assert adapted_lr(cfg, 1.9e-3, 0.0) == 2e-3                          # clamped to the range
+    assert adapted_lr(cfg, 1.2e-4, 1.0) == 1e-4
+
+
+def test_adaptive_lr_follows_the_kl_of_each_update_and_resumes_with_it():
+    cfg = dataclasses.replace(CFG, lr=1e-3, lr_schedule="adaptive", epochs=2, minibatches=2)
+    rng = np.random.default_rng(3)
+    learner = PPOLearner(SPEC, cfg, total_updates=6, seed=0)
+    policy = TorchPolicy(SPEC, learner.weights())
+    history = []
+    for _ in range(3):
+        policy.load(learner.weights())
+        history.append(learner.update(bandit_batch(policy, rng)))
+    for before, after in zip(history[:-1], history[1:], strict=True):       # each update ran at the rate its predecessor set
+        assert after["lr"] == pytest.approx(adapted_lr(cfg, before["lr"], before["approx_kl"]))
+    assert len({m["lr"] for m in history}) > 1               # the rate moved
+    for tight in (1e-7, 1.0):                                # a target far under / over the KL moves it down / up
+        c = dataclasses.replace(cfg, desired_kl=tight)
+        one = PPOLearner(SPEC, c, total_updates=6, seed=0)
+        one.update(bandit_batch(TorchPolicy(SPEC, one.weights()), np.random.default_rng(0)))
+        assert (one.lr < c.lr) if tight < 1e-3 else (one.lr > c.lr)
+    twin = PPOLearner(SPEC, cfg, total_updates=6, seed=5)
+    saved = io.BytesIO()
+    torch.save(learner.state_dict(), saved)
+    saved.seek(0)
+    twin.load_state_dict(torch.load(saved, weights_only=False))
+    assert twin.lr == learner.lr == pytest.approx(adapted_lr(cfg, history[-1]["lr"], history[-1]["approx_kl"]))
+    expected = learner.lr
+    nxt = bandit_batch(TorchPolicy(SPEC, learner.weights()), rng)
+    assert twin.update(nxt)["lr"] == learner.update(nxt)["lr"] == expected    # the restored rate is used
+    for k, v in learner.weights().tensors.items():
+        np.testing.assert_array_equal(v, twin.weights().tensors[k], err_msg=k)
 
 
 def test_weights_versioned_read_only_and_policy_matches_model():
