@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import itertools
 
 import numpy as np
 import pytest
@@ -148,7 +149,7 @@ def test_adaptive_lr_follows_the_kl_of_each_update_and_resumes_with_it():
     for _ in range(3):
         policy.load(learner.weights())
         history.append(learner.update(bandit_batch(policy, rng)))
-    for before, after in zip(history[:-1], history[1:], strict=True):       # each update ran at the rate its predecessor set
+    for before, after in itertools.pairwise(history):        # each update ran at the rate its predecessor set
         assert after["lr"] == pytest.approx(adapted_lr(cfg, before["lr"], before["approx_kl"]))
     assert len({m["lr"] for m in history}) > 1               # the rate moved
     for tight in (1e-7, 1.0):                                # a target far under / over the KL moves it down / up
