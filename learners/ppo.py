@@ -58,10 +58,11 @@ def scheduled_lr(cfg: LearnerConfig, update_index: int, total_updates: int) -> f
 
     ``constant``: ``cfg.lr``. ``linear``: ``cfg.lr · (1 − update_index / total_updates)``, i.e. from ``cfg.lr``
     at the first update down to ``cfg.lr / total_updates`` at the last; 0 for updates past the total.
+    ``adaptive``: ``cfg.lr``, its first update's rate; the learner then follows :func:`adapted_lr`.
     """
     if cfg.lr_schedule == "linear":
         return cfg.lr * max(0.0, 1.0 - update_index / total_updates)
-    return cfg.lr   # constant; adaptive starts here and then follows adapted_lr
+    return cfg.lr
 
 
 def adapted_lr(cfg: LearnerConfig, lr: float, kl: float) -> float:
