@@ -22,7 +22,9 @@ CLI (the game layer supplies the data collection, so the library part of this mo
 ``DATA.npz`` holds ``histories`` [N, H, D], ``labels`` [N] and optionally ``groups`` [N] and ``crossings`` [N]. Without ``--data``
 the ``__main__`` entry wires in :func:`actors.estimator_data.collect_estimator_data` (imported lazily there,
 only when run as a program), which runs ``learner.estimator_episodes`` nominal rollouts; ``--save-data``
-keeps what was collected. Other entry points call :func:`main` with their own ``collect=``.
+keeps what was collected. An ``--out`` that already holds an estimator, or a ``--save-data`` file that exists,
+is refused (one line, exit 2) before any data is collected: a run names its frozen estimator by directory.
+Other entry points call :func:`main` with their own ``collect=``.
 """
 
 from __future__ import annotations
@@ -348,11 +350,26 @@ def data_provenance(cfg: LearnerConfig, data_file: str | None = None) -> dict[st
             "revision_prob": cfg.estimator_revision_prob, "episodes": cfg.estimator_episodes}
 
 
+def _check_outputs(out: Path, save_data: str | None) -> str | None:
+    """Why ``--out`` / ``--save-data`` cannot be written without replacing something, or None. Checked before
+    any data is read or collected: a retrain must not silently replace the frozen estimator a run names."""
+    if out.exists() and not out.is_dir():
+        return f"--out {out} exists and is not a directory"
+    for name in (META_FILE, WEIGHTS_FILE):
+        if (out / name).exists():
+            return f"{out / name} exists; pass another --out or move the estimator in {out} aside"
+    if save_data is not None and Path(save_data).exists():
+        return f"--save-data {save_data} exists; pass another path or move it aside"
+    return None
+
+
 def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> int:
     """Train and save a base estimator; print a one-line JSON summary. Returns the exit code.
 
     ``collect(run_config, seed)`` supplies the data (nominal rollouts, from the game layer); ``--data``
-    reads an ``.npz`` instead. Config errors exit 2 with one line, as everywhere.
+    reads an ``.npz`` instead. Config errors exit 2 with one line, as everywhere; so does an ``--out`` that
+    already holds an estimator or a ``--save-data`` file that exists (refused before any data is collected,
+    nothing written).
     """
     parser = OneLineParser(prog="python -m learners.estimator",
                                      description="Train the base intent estimator f_ω and save it to a directory.")
@@ -364,6 +381,10 @@ def main(argv: Sequence[str] | None = None, collect: Collect | None = None) -> i
     args = parser.parse_args(argv)
     with loader.exit_on_config_error():
         cfg = loader.load(RunConfig, args.config, args.overrides)
+    problem = _check_outputs(Path(args.out), args.save_data)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     if args.data is not None:
         try:
             data = load_data(args.data)

@@ -131,10 +131,65 @@ def test_main_trains_from_npz(tmp_path, capsys):
     loaded = EstimatorModel.load(out)
     assert loaded.hidden == (8,) and loaded.num_sides == 2
 
-    assert main(["--config", str(config), "--out", str(out)]) == 2          # no data source
+    fresh = tmp_path / "est2"
+    assert main(["--config", str(config), "--out", str(fresh)]) == 2        # no data source
+    assert "no --data given" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:                              # config error: exit 2
-        main(["--config", str(config), "--out", str(out), "learner.estimator_epochs=0"])
+        main(["--config", str(config), "--out", str(fresh), "learner.estimator_epochs=0"])
     assert exit_info.value.code == 2
+
+
+def test_main_refuses_an_out_that_holds_an_estimator_before_collecting(tmp_path, capsys):
+    """A second training into the same --out (the directory a run's env.estimator names) is one line naming
+    the file, exit 2, before the data collection starts; the trained estimator stays byte for byte."""
+    x, y, g = synthetic(num_episodes=10, k=2)
+    data = tmp_path / "data.npz"
+    np.savez(data, histories=x, labels=y, groups=g)
+    config = tmp_path / "run.yaml"
+    config.write_text("learner:\n  estimator_epochs: 2\n")
+    out = tmp_path / "est"
+    assert main(["--config", str(config), "--out", str(out), "--data", str(data)]) == 0
+    capsys.readouterr()
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert sorted(before) == sorted([META_FILE, WEIGHTS_FILE])
+
+    def collect(cfg, seed):
+        raise AssertionError("collected data for an --out it must refuse")
+
+    assert main(["--config", str(config), "--out", str(out)], collect=collect) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and str(out / META_FILE) in err[0], err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+    (out / META_FILE).unlink()                 # half an estimator is still one: the weights are not replaced
+    assert main(["--config", str(config), "--out", str(out), "--data", str(data)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(out / WEIGHTS_FILE) in err[0], err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == {WEIGHTS_FILE: before[WEIGHTS_FILE]}
+
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_bytes(b"not a directory")
+    assert main(["--config", str(config), "--out", str(not_a_dir), "--data", str(data)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--out {not_a_dir} exists and is not a directory" in err[0], err
+    assert not_a_dir.read_bytes() == b"not a directory"
+
+
+def test_main_refuses_an_existing_save_data_file_before_collecting(tmp_path, capsys):
+    config = tmp_path / "run.yaml"
+    config.write_text("learner:\n  estimator_epochs: 2\n")
+    saved = tmp_path / "data.npz"
+    saved.write_bytes(b"minutes of collected rollouts")
+
+    def collect(cfg, seed):
+        raise AssertionError("collected data for a --save-data it must refuse")
+
+    out = tmp_path / "est"
+    assert main(["--config", str(config), "--out", str(out), "--save-data", str(saved)], collect=collect) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and str(saved) in err[0], err
+    assert saved.read_bytes() == b"minutes of collected rollouts"
+    assert not out.exists()
 
 
 def test_main_uses_the_collector(tmp_path, capsys):
