@@ -88,20 +88,21 @@ def check_estimator(cfg: RunConfig) -> None:
         return
     meta = Path(path) / "estimator.json"
     train = f"`python -m learners.estimator --config FILE --out {path}`"
+    retrain = f"move {path} aside and retrain it with {train}"     # the command refuses to replace an estimator
     if not meta.is_file():
         raise ConfigError("env.estimator", f"no trained estimator in {path!r}; train one with {train}", "<run>")
     try:
         info = json.loads(meta.read_text())
         shape = tuple(info["obs_shape"])
     except (OSError, ValueError, KeyError, TypeError):
-        raise ConfigError("env.estimator", f"{meta} is unreadable; retrain with {train}", "<run>") from None
+        raise ConfigError("env.estimator", f"{meta} is unreadable; {retrain}", "<run>") from None
     want = (cfg.env.timing.history_len, RESP_FRAME_BASE_DIM)
     if shape != want:
         raise ConfigError("env.estimator", f"the estimator in {path!r} reads histories {shape}, this env gives "
-                          f"{want}; retrain it with {train}", "<run>")
+                          f"{want}; {retrain}", "<run>")
     stale = estimator_mismatch(info.get("data"), cfg.learner)
     if stale:
-        raise ConfigError("env.estimator", f"the estimator in {path!r} {stale}; retrain it with {train} "
+        raise ConfigError("env.estimator", f"the estimator in {path!r} {stale}; {retrain} "
                           "(or point env.estimator at one trained with this config)", "<run>")
 
 
