@@ -20,7 +20,8 @@ issued at the launch decision), with the env's realized-physics outcome:
 
 The speed limits hold by construction of the trajectories (:func:`swbc.saving.feasible_duration`); the search
 only picks poses and how much longer than that minimum each segment takes. It prints the best candidate as
-Python constants for ``swbc/saving.py`` (and writes them to ``--json``). It is bounded by ``--minutes``.
+Python constants for ``swbc/saving.py`` (and writes them to ``--json``, which must not exist yet: an existing
+file is refused before the search starts). It is bounded by ``--minutes``.
 The acceptance check (``python -m actors.check_keeper``) uses other seeds and shots.
 """
 
@@ -30,7 +31,9 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -180,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.generations < 1 or args.population < 4 or args.minutes <= 0 or args.sigma <= 0 or args.repeats < 1:
         ap.error("needs --generations >= 1, --population >= 4, --minutes > 0, --sigma > 0 and --repeats >= 1")
+    if args.json and Path(args.json).exists():     # minutes of search: refused before it starts, not replaced
+        print(f"error: --json {args.json} exists (not overwritten)", file=sys.stderr)
+        return 2
     init = None
     if args.init:
         with open(args.init) as f:
