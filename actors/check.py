@@ -7,7 +7,8 @@ Prints ``shooter`` (:func:`actors.check_shooter.shooter_metrics`), ``keeper``
 (:func:`actors.check_keeper.keeper_metrics`) and ``max_speed_ratio`` (the largest |joint speed| / speed
 limit either robot reached). ``--figure`` draws the shooter's revision-success curve. ``--body-sweep N``
 also measures the commitment lead for the body variants of :data:`actors.check_shooter.BODY_SCALES`
-(N episodes each; ``body_sweep`` in the output) and ``--body-figure`` draws it. Progress goes to stderr.
+(N episodes each; ``body_sweep`` in the output) and ``--body-figure`` draws it. An existing ``--figure`` or
+``--body-figure`` file is refused (one line, exit 2) before any episode runs. Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 
 from configs.loader import exit_on_config_error, load
 from configs.schema import RunConfig
@@ -110,6 +112,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.body_sweep < 0 or (args.body_figure and not args.body_sweep):
         print("error: --body-figure needs --body-sweep N with N >= 1", file=sys.stderr)
         return 2
+    for flag, figure in (("--figure", args.figure), ("--body-figure", args.body_figure)):
+        if figure and Path(figure).exists():      # drawn from minutes of episodes: refused before they run
+            print(f"error: {flag} {figure} exists (not overwritten)", file=sys.stderr)
+            return 2
     with exit_on_config_error():
         cfg = load(RunConfig, args.config, args.overrides).env
     if args.shooter:

@@ -27,6 +27,26 @@ def test_bad_override_exits_2_before_simulating() -> None:
     assert e.value.code == 2
 
 
+@pytest.mark.parametrize("flag", ["--figure", "--body-figure"])
+def test_an_existing_figure_is_refused_before_simulating(tmp_path, monkeypatch, capsys, flag) -> None:
+    """A figure drawn from minutes of episodes is not replaced by the next check: one line naming it, exit 2."""
+    import actors.check_keeper
+    import actors.check_shooter
+
+    def simulate(*args, **kwargs):
+        raise AssertionError("simulated for a figure it must refuse")
+
+    for module, name in ((actors.check_shooter, "shooter_metrics"), (actors.check_shooter, "body_sweep"),
+                         (actors.check_keeper, "keeper_metrics")):
+        monkeypatch.setattr(module, name, simulate)
+    figure = tmp_path / "figure.png"
+    figure.write_bytes(b"an earlier check's figure")
+    assert check.main(["--episodes", "1", "--body-sweep", "1", flag, str(figure)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and f"{flag} {figure}" in err[0], err
+    assert figure.read_bytes() == b"an earlier check's figure"
+
+
 def test_commitment_lead_interpolates_the_first_drop_below_half() -> None:
     curve = {1.0: 1.0, 0.4: 1.0, 0.3: 0.75, 0.2: 0.25, 0.1: 0.0}
     assert commitment_lead(curve) == pytest.approx(0.25)
