@@ -5,7 +5,8 @@ writes ``DIR/ca.pem`` and ``DIR/ca.key``, and per name ``DIR/<name>.pem`` + ``DI
 0600, ECDSA P-256). Each certificate's subject common name is the identity that the access-control rules
 in ``deploy/zenoh/*.json5`` match (``cert_common_names``); its subject alternative names are localhost,
 127.0.0.1 and any ``--san`` given, so a peer can connect by those names with name verification on. Existing
-files are never overwritten (one line, exit 2) unless ``--force``; an existing CA is reused to issue more.
+files are never overwritten (one line, exit 2) unless ``--force``, and every name is checked before the first
+file is written; an existing CA is reused to issue more.
 
 Calling loop (tests and a first setup)::
 
@@ -101,12 +102,7 @@ class CertAuthority:
 
     def issue(self, name: str, san: Sequence[str] = (), *, force: bool = False) -> tuple[Path, Path]:
         """Certificate and key for identity ``name``; returns (cert path, key path)."""
-        if not _NAME.match(name):
-            raise CliError(f"identity name {name!r} must be lower-case letters, digits, '.' and '-'")
-        cert_path, key_path = self.root / f"{name}.pem", self.root / f"{name}.key"
-        for p in (cert_path, key_path):
-            if p.exists() and not force:
-                raise CliError(f"refusing to overwrite existing {p} (use --force)")
+        cert_path, key_path = check_identity(self.root, name, force=force)
         key = ec.generate_private_key(ec.SECP256R1())
         now = datetime.datetime.now(datetime.UTC)
         cert = (x509.CertificateBuilder().subject_name(_subject(name)).issuer_name(self.cert.subject)
@@ -125,6 +121,18 @@ class CertAuthority:
         return cert_path, key_path
 
 
+def check_identity(root: Path, name: str, *, force: bool = False) -> tuple[Path, Path]:
+    """(cert path, key path) of identity ``name`` in ``root``; :class:`CliError` for a bad name, or for files
+    that exist unless ``force``."""
+    if not _NAME.match(name):
+        raise CliError(f"identity name {name!r} must be lower-case letters, digits, '.' and '-'")
+    cert_path, key_path = root / f"{name}.pem", root / f"{name}.key"
+    for p in (cert_path, key_path):
+        if p.exists() and not force:
+            raise CliError(f"refusing to overwrite existing {p} (use --force)")
+    return cert_path, key_path
+
+
 def _parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m deploy.certs", description="Make a CA and identity certificates for Zenoh mTLS.")
     p.add_argument("--out", required=True, help="certificate folder (ca.pem, ca.key, <name>.pem, <name>.key)")
@@ -140,6 +148,8 @@ def _main(args: argparse.Namespace) -> int:
     names = [n.strip() for n in args.names.split(",") if n.strip()]
     if not names:
         raise CliError("--names lists no identity")
+    for name in names:          # every refusal before the first file: no CA or certificate of a refused call
+        check_identity(out, name, force=args.force)
     ca = CertAuthority.load(out, args.days) if (out / CA_CERT).exists() else CertAuthority.create(out, days=args.days)
     for name in names:
         cert, key = ca.issue(name, args.san, force=args.force)
