@@ -13,7 +13,6 @@ also measures the commitment lead for the body variants of :data:`actors.check_s
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -21,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+from common.cli import OneLineParser
 from configs.loader import exit_on_config_error, load
 from configs.schema import RunConfig
 
@@ -91,7 +91,7 @@ def body_figure(sweep: list[dict], path: str, episodes: int | None = None) -> No
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m actors.check", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m actors.check", description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=100, help="episodes per cell")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--shooter", default=None, choices=["reference", "policy"],

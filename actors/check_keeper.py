@@ -31,7 +31,6 @@ CLI: ``python -m actors.check_keeper --episodes 100 --seed 0 [--betas 0.8,0.9,1.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -40,6 +39,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from common.cli import OneLineParser
 from configs.schema import EnvConfig, LaunchConfig
 from swbc.core import KeeperCommand
 
@@ -221,7 +221,7 @@ def keeper_metrics(episodes: int, seed: int, cfg: EnvConfig, betas: tuple[float,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m actors.check_keeper", description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--betas", default=",".join(f"{b:.1f}" for b in BETAS),

@@ -32,7 +32,6 @@ both skills.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -42,6 +41,7 @@ import time
 import numpy as np
 
 from actors.env import PenaltyEnv
+from common.cli import OneLineParser
 from configs.schema import EnvConfig
 from swbc.core import KeeperCommand, ShooterCommand
 
@@ -280,7 +280,7 @@ def calibrate_direction(episodes: int, seed: int, cfg: EnvConfig, aims: tuple[fl
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m actors.check_shooter", description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--shooter", default="reference", choices=["reference", "policy"])

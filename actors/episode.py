@@ -8,12 +8,12 @@ The shooter aims at region ``--region`` (default: the last one) and the keeper t
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
 import sys
 
+from common.cli import OneLineParser
 from configs.loader import exit_on_config_error, load
 from configs.schema import RunConfig
 
@@ -23,7 +23,7 @@ def _clean(v):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m actors.episode", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m actors.episode", description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0, help="episode seed")
     ap.add_argument("--beta", type=float, default=None, help="launch-speed scale β (overrides env.launch.beta)")
     ap.add_argument("--config", default=None, help="run config YAML (default: built-in defaults)")

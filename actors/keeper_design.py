@@ -27,7 +27,6 @@ The acceptance check (``python -m actors.check_keeper``) uses other seeds and sh
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -39,6 +38,7 @@ import mujoco
 import numpy as np
 
 from actors.check_keeper import launch_shot, shot_velocity
+from common.cli import OneLineParser
 from configs.schema import EnvConfig, LaunchConfig
 from swbc.core import KeeperCommand, ShooterCommand
 from swbc.hold import HoldSWBC
@@ -171,7 +171,7 @@ def search(generations: int, population: int, minutes: float, seed: int, cfg: En
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m actors.keeper_design", description=__doc__.splitlines()[0])
     ap.add_argument("--generations", type=int, default=12)
     ap.add_argument("--population", type=int, default=16)
     ap.add_argument("--minutes", type=float, default=10.0)

@@ -19,7 +19,6 @@ recording with ``/sim/qpos`` can be cut the same way: :func:`strip_from_mcap`.
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
@@ -30,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from common.cli import OneLineParser
 from configs.loader import exit_on_config_error, load
 from configs.schema import EnvConfig, RunConfig
 
@@ -161,7 +161,7 @@ def _label(tile: np.ndarray, text: str) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m actors.keyframes", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m actors.keyframes", description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, help="folder for the .mcap recordings and .png strips")
     ap.add_argument("--config", default="configs/default.yaml")
     ap.add_argument("--estimator", default=None, help="frozen estimator folder (default: the config's)")

@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.cli import OneLineParser
 from configs.loader import exit_on_config_error, load
 from configs.schema import RunConfig
 
@@ -174,7 +174,7 @@ def keyframe_strip(frames: list[np.ndarray], n: int = 8, rows: int = 2) -> np.nd
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m actors.view", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m actors.view", description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--config", default=None)
     ap.add_argument("--record", default=None, help="FILE.mp4 or FILE.png: render offscreen instead")

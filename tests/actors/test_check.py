@@ -21,6 +21,21 @@ def test_bad_episode_count_is_one_line_and_exit_2(capsys) -> None:
     assert len(err) == 1 and "--episodes" in err[0]
 
 
+@pytest.mark.parametrize(("prog", "argv", "needle"), [
+    ("actors.check", ["--episodes", "many"], "--episodes"),
+    ("actors.check", ["--shooter", "nobody"], "--shooter"),
+    ("actors.check_shooter", ["--seed", "x"], "--seed"),
+    ("actors.check_keeper", ["--episodes", "many"], "--episodes"),
+    ("actors.check_keeper", ["--betas", "0.9,fast"], "--betas"),         # its own ap.error after parsing
+    ("actors.check_keeper", ["--episodes", "0"], "--episodes"),
+])
+def test_a_bad_argument_is_one_error_line_not_the_usage(usage_error, prog, argv, needle) -> None:
+    import importlib
+
+    line = usage_error(importlib.import_module(prog).main, argv, f"python -m {prog}")
+    assert needle in line
+
+
 def test_bad_override_exits_2_before_simulating() -> None:
     with pytest.raises(SystemExit) as e:
         check.main(["--episodes", "1", "env.launch.beta=-1"])

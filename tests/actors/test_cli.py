@@ -28,6 +28,14 @@ def test_episode_rejects_bad_region():
     assert p.returncode == 2 and "--region" in p.stderr
 
 
+def test_episode_and_view_bad_arguments_are_one_error_line_not_the_usage(usage_error):
+    from actors import episode, view
+
+    assert "--seed" in usage_error(episode.main, ["--seed", "four"], "python -m actors.episode")
+    assert "--keeper" in usage_error(episode.main, ["--keeper"], "python -m actors.episode")
+    assert "--seed" in usage_error(view.main, ["--seed", "four"], "python -m actors.view")
+
+
 def test_models_json():
     p = _run("swbc.models", "--json")
     assert p.returncode == 0, p.stderr

@@ -18,6 +18,19 @@ def test_an_existing_json_is_refused_before_the_search(tmp_path, monkeypatch, ca
     assert out.read_bytes() == b'{"poses": "an earlier search"}'
 
 
+def test_a_bad_argument_is_one_error_line_not_the_usage(tmp_path, monkeypatch, usage_error):
+    """Both argparse's own refusals and the range check after it (ap.error) are one line, exit 2, before any search."""
+    def search(*args, **kwargs):
+        raise AssertionError("searched with arguments it must refuse")
+
+    monkeypatch.setattr(keeper_design, "search", search)
+    prog = "python -m actors.keeper_design"
+    assert "--population" in usage_error(keeper_design.main, ["--population", "2"], prog)
+    assert "--minutes" in usage_error(keeper_design.main, ["--minutes", "ten"], prog)
+    assert "--sigma" in usage_error(keeper_design.main, ["--json", str(tmp_path / "d.json"), "--sigma", "0"], prog)
+    assert not (tmp_path / "d.json").exists()
+
+
 def test_a_new_json_is_written(tmp_path, monkeypatch, capsys):
     result = {"poses": [[0.0] * 12] * 3, "durations": [0.1, 0.1, 0.1], "score": 1.0, "rescore": 1.0,
               "rescore_outcomes": {}}

@@ -92,3 +92,10 @@ def test_the_cli_refuses_to_overwrite_and_bad_counts(tmp_path, capsys):
     assert main(["--out", str(tmp_path)]) == 2
     assert "exists" in capsys.readouterr().err and (tmp_path / "late_revision.png").read_bytes() == b"keep me"
     assert main(["--out", str(tmp_path / "new"), "--seeds", "0"]) == 2
+
+
+def test_a_bad_argument_is_one_error_line_not_the_usage(tmp_path, usage_error):
+    out = tmp_path / "strips"
+    assert "--seeds" in usage_error(main, ["--out", str(out), "--seeds", "many"], "python -m actors.keyframes")
+    assert "--out" in usage_error(main, [], "python -m actors.keyframes")
+    assert not out.exists()
