@@ -8,7 +8,6 @@ readable table.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
@@ -16,6 +15,7 @@ from typing import Any
 
 import mujoco
 
+from common.cli import OneLineParser
 from configs.schema import RobotParams
 from swbc.robots import ROBOTS
 from swbc.robots.common import DEFAULT_PARAMS
@@ -60,7 +60,7 @@ def _table(name: str, info: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code."""
-    parser = argparse.ArgumentParser(prog="python -m swbc.models", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python -m swbc.models", description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = parser.parse_args(argv)
     infos = {name: describe(name) for name in ROBOTS}

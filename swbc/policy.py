@@ -82,7 +82,6 @@ no config); :meth:`PolicySWBC.act` raises if the simulated time between ticks sa
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
@@ -99,6 +98,7 @@ import numpy as np
 from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
+from common.cli import OneLineParser
 from swbc.core import (
     KeeperCommand,
     RobotHandle,
@@ -805,7 +805,7 @@ def _summary(spec: PolicySpec) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI: ``make-demo --robot {g1,go2} --out DIR`` or ``check MANIFEST``; prints JSON."""
-    ap = argparse.ArgumentParser(prog="python -m swbc.policy", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m swbc.policy", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     demo = sub.add_parser("make-demo", help="write a small random policy manifest + safetensors")
     demo.add_argument("--robot", choices=sorted(ROBOTS), required=True)

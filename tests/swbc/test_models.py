@@ -331,3 +331,7 @@ def test_cli_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert models.main([]) == 0
     out = capsys.readouterr().out
     assert "g1: nq=36 nv=35 nu=29" in out and "go2: nq=19 nv=18 nu=12" in out and "FR_calf" in out
+
+
+def test_cli_bad_argument_is_one_error_line_not_the_usage(usage_error) -> None:
+    assert "--jsn" in usage_error(models.main, ["--jsn"], "python -m swbc.models")

@@ -370,3 +370,13 @@ def test_cli_make_demo_and_check(tmp_path, capsys):
     capsys.readouterr()
     assert main(["check", str(tmp_path / "absent.json")]) == 2
     assert "manifest error" in capsys.readouterr().err
+
+
+def test_cli_bad_arguments_are_one_error_line_not_the_usage(tmp_path, usage_error):
+    """The top-level parser and each subcommand's (argparse builds those as the same class) refuse in one line."""
+    prog = "python -m swbc.policy"
+    assert "cmd" in usage_error(main, [], prog)
+    assert "unfold" in usage_error(main, ["unfold"], prog)
+    line = usage_error(main, ["make-demo", "--robot", "h1", "--out", str(tmp_path / "demo")], f"{prog} make-demo")
+    assert "--robot" in line and not (tmp_path / "demo").exists()
+    assert "manifest" in usage_error(main, ["check"], f"{prog} check")
