@@ -89,7 +89,7 @@ from analysis.reduced_game import (
     posterior,
 )
 from analysis.stats import Count
-from common.cli import run_cli
+from common.cli import OneLineParser, run_cli
 from configs.loader import ConfigError, dump, exit_on_config_error, load
 from configs.schema import DicMapConfig, RunConfig
 from swbc.core import KeeperCommand, ShooterCommand
@@ -769,7 +769,7 @@ def check_run(cfg: RunConfig, source: str = "<config>") -> None:
 
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m analysis.dicmap", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m analysis.dicmap", description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=None, help="run config YAML (default: built-in RunConfig defaults)")
     ap.add_argument("--out", required=True, help="output directory (dicmap.json, config.yaml, figures)")
     ap.add_argument("--force", action="store_true", help="overwrite an existing DIR/dicmap.json")

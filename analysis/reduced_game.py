@@ -42,6 +42,7 @@ from typing import Literal
 import numpy as np
 
 from analysis.stats import Count
+from common.cli import OneLineParser
 
 __all__ = [
     "Ceiling",
@@ -385,7 +386,7 @@ def posterior(
 
 # ------------------------------------------------------------------------------------------------ CLI
 def _build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m analysis.reduced_game", description="Theorem 1 concentration ceiling."
     )
     sub = p.add_subparsers(dest="cmd", required=True)

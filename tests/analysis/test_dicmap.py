@@ -174,3 +174,9 @@ def test_bad_config_exits_2_with_one_line(tmp_path, args, needle):
 def test_missing_config_file_exits_2(tmp_path):
     proc = _run(["--config", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "x")])
     assert proc.returncode == 2 and "not found" in proc.stderr
+
+
+def test_a_bad_argument_is_one_error_line_not_the_usage(tmp_path, usage_error):
+    assert "--out" in usage_error(dicmap.main, ["--config", SMOKE], "python -m analysis.dicmap")
+    assert "--froce" in usage_error(dicmap.main, ["--out", str(tmp_path / "x"), "--froce"], "python -m analysis.dicmap")
+    assert not (tmp_path / "x").exists()

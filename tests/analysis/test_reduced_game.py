@@ -290,6 +290,14 @@ def test_cli_argparse_errors_exit_two() -> None:
     assert exc.value.code == 2
 
 
+def test_cli_argparse_errors_are_one_error_line_not_the_usage(usage_error) -> None:
+    prog = "python -m analysis.reduced_game"
+    assert "cmd" in usage_error(main, [], prog)
+    assert "--p2" in usage_error(main, ["solve", "--p1", "0.8"], f"{prog} solve")
+    assert "--k" in usage_error(main, ["solve", "--p1", "0.8", "--p2", "0.2", "--pc", "0.5", "--k", "two"],
+                                f"{prog} solve")
+
+
 def test_cli_text_summary(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["solve", "--p1", "0.8", "--p2", "0.2", "--pc", "0.4", "--m", "0.8"]) == 0
     text = capsys.readouterr().out
