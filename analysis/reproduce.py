@@ -52,6 +52,7 @@ import numpy as np
 from analysis import repro_reactive as rx
 from analysis import repro_report as rr
 from common.cli import run_cli
+from common.files import atomic_write
 from common.host import host
 from configs.loader import ConfigError, dump, load
 from configs.schema import RunConfig
@@ -350,6 +351,12 @@ def _results(ns: argparse.Namespace, argv: Sequence[str], b: Budget, cfg: RunCon
 
 
 # ========================================================================================== main
+def _write(path: Path, text: str) -> None:
+    """Replace ``path`` with ``text`` atomically: a write cut short (a full disk, a kill) leaves the finished
+    run's results.json and report.md as they were, not half-written."""
+    atomic_write(path, text.encode("utf-8"))
+
+
 def _check_out(out: Path, force: bool) -> str | None:
     if out.exists() and not out.is_dir():
         return f"--out {out} exists and is not a directory"
@@ -394,8 +401,8 @@ def rerender(directory: Path) -> int:
     results["run"]["rendered_by"] = _commit()
     results["sentences"] = rr.differences(results)
     results["figures"] = [str(p.relative_to(directory)) for p in write_figures(results, directory / "figures")]
-    path.write_text(json.dumps(results, indent=2) + "\n")
-    (directory / "report.md").write_text(rr.render_markdown(results))
+    _write(path, json.dumps(results, indent=2) + "\n")
+    _write(directory / "report.md", rr.render_markdown(results))
     print(f"rendered {directory / 'report.md'}")
     return 0
 
@@ -447,7 +454,7 @@ def league_table(directory: Path, runs: Sequence[str], draws: int = 100_000, see
     results["league_table_ii"] = table
     # what this code does not build (the stored list may be older than the code that re-renders it)
     results["not_built"] = not_built(results)
-    path.write_text(json.dumps(results, indent=2) + "\n")
+    _write(path, json.dumps(results, indent=2) + "\n")
     return rerender(directory)
 
 
@@ -530,7 +537,7 @@ def league_protocols(directory: Path, run: str, episodes: int = 40, workers: int
     lp["wall_s"] = time.perf_counter() - t0
     results["league_protocols"] = lp
     results["not_built"] = not_built(results)
-    path.write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
+    _write(path, json.dumps(results, indent=2, default=_json_default) + "\n")
     return rerender(directory)
 
 
@@ -615,9 +622,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from analysis.repro_figures import write_figures
 
     results["figures"] = [str(p.relative_to(out)) for p in write_figures(results, out / "figures")]
-    (out / "results.json").write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
-    (out / "matches.jsonl").write_text("".join(json.dumps(_record_json(r)) + "\n" for r in records))
-    (out / "report.md").write_text(rr.render_markdown(results))
+    _write(out / "results.json", json.dumps(results, indent=2, default=_json_default) + "\n")
+    _write(out / "matches.jsonl", "".join(json.dumps(_record_json(r)) + "\n" for r in records))
+    _write(out / "report.md", rr.render_markdown(results))
     _status(f"wrote {out / 'report.md'}, {out / 'results.json'} and {len(results['figures'])} figures", t0)
     for name, c in results["checks"].items():
         print(f"{name}: {c['status']}")

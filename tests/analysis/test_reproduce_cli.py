@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -148,3 +151,59 @@ def test_league_protocols_refuses_bad_arguments_in_one_line(tmp_path, capsys) ->
 def test_rerender_needs_a_results_file(tmp_path, capsys) -> None:
     assert reproduce.main(["--rerender", str(tmp_path)]) == 2
     assert capsys.readouterr().err.startswith("error:")
+
+
+@contextlib.contextmanager
+def _disk_full_after(limit: int):
+    """Every file write of this process past ``limit`` bytes fails (EFBIG), as on a full disk: a plain
+    ``write_text`` has then already truncated its file, an atomic write has only lost its temp file."""
+    resource = pytest.importorskip("resource")
+    before = resource.getrlimit(resource.RLIMIT_FSIZE)
+    sigxfsz = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)     # the write fails instead of killing the process
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, before[1]))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, before)
+        signal.signal(signal.SIGXFSZ, sigxfsz)
+
+
+@pytest.mark.parametrize("command", ["--rerender", "--league-table", "--league-protocols"])
+def test_a_write_cut_short_leaves_the_finished_results_as_they_were(tmp_path, monkeypatch, command) -> None:
+    """--rerender, --league-table and --league-protocols replace a finished reproduction's results.json: a write
+    that fails midway (here: the disk fills up) must leave the old file byte for byte, not a torn one."""
+    import analysis.dicmap_figures
+    import analysis.repro_figures
+    import league.run
+
+    rep = tmp_path / "rep"
+    rep.mkdir()
+    old = json.dumps({"run": {"budget": "tiny"}, "responders": {f"cell{i}": {"save": i} for i in range(100)}},
+                     indent=2).encode()
+    (rep / "results.json").write_bytes(old)
+    (rep / "report.md").write_bytes(b"# the finished report\n")
+    # no simulation, git or figures: only the results.json write is left to fail
+    monkeypatch.setattr(reproduce, "_commit", lambda: "abc")
+    monkeypatch.setattr(reproduce.rr, "differences", lambda results: [])
+    monkeypatch.setattr(analysis.repro_figures, "write_figures", lambda results, where: [])
+    monkeypatch.setattr(analysis.dicmap_figures, "_posterior_figure", lambda *a: rep / "figures" / "league" / "x.png")
+    argv = [command, str(rep)]
+    if command == "--league-table":
+        league_dir = tmp_path / "league"
+        league_dir.mkdir()
+        row = {"coverage_cells": {"p1": {"k": 3, "n": 4}, "p2": {"k": 0, "n": 2}, "pC": {"k": 5, "n": 6}},
+               "side_counts": [8, 4], "concentration_m": 8 / 12, "trace_outcomes": {"goal": 4, "save": 8}}
+        (league_dir / "metrics.jsonl").write_text(json.dumps({"iteration": 1, **row}) + "\n")
+        argv.append(str(league_dir))
+    elif command == "--league-protocols":
+        member = SimpleNamespace(member_id=1, info=SimpleNamespace(member_id=1))
+        pool = SimpleNamespace(latest=lambda role: member, get=lambda role, member_id: member)
+        cfg = SimpleNamespace(env=SimpleNamespace(estimator="est", launch=SimpleNamespace(beta=0.8)))
+        monkeypatch.setattr(league.run, "open_run", lambda run: (cfg, pool))
+        monkeypatch.setattr(reproduce, "_league_cells", lambda *a, **k: None)
+        argv += [str(tmp_path / "run"), "1"]
+    with _disk_full_after(len(old) // 2), pytest.raises(OSError):
+        reproduce.main(argv)
+    assert (rep / "results.json").read_bytes() == old
+    assert (rep / "report.md").read_bytes() == b"# the finished report\n"
+    assert sorted(p.name for p in rep.iterdir() if p.is_file()) == ["report.md", "results.json"]   # no temp file
