@@ -67,11 +67,14 @@ class CertAuthority:
     days: int = 365
 
     @classmethod
-    def create(cls, root: str | Path, name: str = "penalty-league-ca", days: int = 365) -> CertAuthority:
+    def create(cls, root: str | Path, name: str = "penalty-league-ca", days: int = 365, *,
+               hint: str = "") -> CertAuthority:
+        """A new CA in ``root``; :class:`CliError` if ``ca.pem`` or ``ca.key`` is there (nothing replaces a CA).
+        ``hint``: what the calling CLI's user can do about that, added to the refusal."""
         out = Path(root)
         for f in (CA_CERT, CA_KEY):
             if (out / f).exists():
-                raise CliError(f"refusing to overwrite existing {out / f} (use --force)")
+                raise CliError(_refusal(out / f, hint))
         key = ec.generate_private_key(ec.SECP256R1())
         now = datetime.datetime.now(datetime.UTC)
         cert = (x509.CertificateBuilder().subject_name(_subject(name)).issuer_name(_subject(name))
@@ -100,9 +103,11 @@ class CertAuthority:
             raise CliError(f"{out / CA_KEY} is not an EC key")
         return cls(root=out, key=key, cert=cert, days=days)
 
-    def issue(self, name: str, san: Sequence[str] = (), *, force: bool = False) -> tuple[Path, Path]:
-        """Certificate and key for identity ``name``; returns (cert path, key path)."""
-        cert_path, key_path = check_identity(self.root, name, force=force)
+    def issue(self, name: str, san: Sequence[str] = (), *, force: bool = False,
+              hint: str = "") -> tuple[Path, Path]:
+        """Certificate and key for identity ``name``; returns (cert path, key path). ``hint``: as for
+        :func:`check_identity`."""
+        cert_path, key_path = check_identity(self.root, name, force=force, hint=hint)
         key = ec.generate_private_key(ec.SECP256R1())
         now = datetime.datetime.now(datetime.UTC)
         cert = (x509.CertificateBuilder().subject_name(_subject(name)).issuer_name(self.cert.subject)
@@ -121,16 +126,26 @@ class CertAuthority:
         return cert_path, key_path
 
 
-def check_identity(root: Path, name: str, *, force: bool = False) -> tuple[Path, Path]:
+def check_identity(root: Path, name: str, *, force: bool = False, hint: str = "") -> tuple[Path, Path]:
     """(cert path, key path) of identity ``name`` in ``root``; :class:`CliError` for a bad name, or for files
-    that exist unless ``force``."""
+    that exist unless ``force``. ``hint``: what the calling CLI's user can do about existing files (only the
+    caller knows its flags), added to the refusal."""
     if not _NAME.match(name):
         raise CliError(f"identity name {name!r} must be lower-case letters, digits, '.' and '-'")
     cert_path, key_path = root / f"{name}.pem", root / f"{name}.key"
     for p in (cert_path, key_path):
         if p.exists() and not force:
-            raise CliError(f"refusing to overwrite existing {p} (use --force)")
+            raise CliError(_refusal(p, hint))
     return cert_path, key_path
+
+
+def _refusal(path: Path, hint: str) -> str:
+    return f"refusing to overwrite existing {path}" + (f" ({hint})" if hint else "")
+
+
+#: deploy.certs' --force replaces identity files, never the CA (an existing one is reused).
+_FORCE_HINT = "use --force to replace it"
+_CA_KEY_HINT = f"a CA key without its {CA_CERT}: put {CA_CERT} back to issue with this CA, or move {CA_KEY} away for a new CA"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -149,10 +164,13 @@ def _main(args: argparse.Namespace) -> int:
     if not names:
         raise CliError("--names lists no identity")
     for name in names:          # every refusal before the first file: no CA or certificate of a refused call
-        check_identity(out, name, force=args.force)
-    ca = CertAuthority.load(out, args.days) if (out / CA_CERT).exists() else CertAuthority.create(out, days=args.days)
+        check_identity(out, name, force=args.force, hint=_FORCE_HINT)
+    if (out / CA_CERT).exists():
+        ca = CertAuthority.load(out, args.days)
+    else:                       # refused only for a ca.key left without its ca.pem, which --force does not replace
+        ca = CertAuthority.create(out, days=args.days, hint=_CA_KEY_HINT)
     for name in names:
-        cert, key = ca.issue(name, args.san, force=args.force)
+        cert, key = ca.issue(name, args.san, force=args.force, hint=_FORCE_HINT)
         print(f"issued {cert} and {key} (CN={name})")
     return 0
 

@@ -148,9 +148,11 @@ class Match:
                     raise CliError(f"--zenoh-dir {self.zenoh_dir} has no {name}.json5")
             shutil.copytree(self.zenoh_dir, self.work, dirs_exist_ok=True)
             return
-        ca = CertAuthority.create(self.work / "certs")
+        # deploy.match has no --force: what it can be told is a work folder without certificates in it
+        hint = "the match makes fresh certificates: give it an empty or new --work-dir"
+        ca = CertAuthority.create(self.work / "certs", hint=hint)
         for name in names:
-            ca.issue(name)
+            ca.issue(name, hint=hint)
             shutil.copy(SHIPPED_DIR / f"{name}.json5", self.work / f"{name}.json5")
 
     def start(self) -> None:

@@ -99,3 +99,31 @@ def test_bundles_reading_another_frame_width_are_refused_before_the_match():
     check_layouts({"g1": fake("initiator"), "go2": fake("responder")}, trained)
     k = cfg.env.pitch.num_regions              # ... and one whose bundle carries the estimator: the runner adds ŷ
     check_layouts({"g1": fake("initiator"), "go2": fake("responder", k, estimator=SimpleNamespace(num_sides=k))}, trained)
+
+
+@pytest.mark.parametrize("planted", ["ca.pem", "robot-g1.pem"])
+def test_certificates_already_in_the_work_folder_are_refused_with_advice_deploy_match_can_take(
+        tmp_path, monkeypatch, capsys, planted):
+    """--tls makes a fresh CA and identities in WORK/certs. Files already there (here: planted after the
+    empty-folder check, as a second writer would) are refused in one line, and the advice names only what
+    deploy.match has: it has no --force (the deploy.certs wording it used to pass on)."""
+    import re
+
+    import deploy.match
+
+    work = tmp_path / "work"
+
+    def demo_and_a_second_writer(where, seed):
+        out = demo_bundles(where, seed)
+        (where / "certs").mkdir()
+        (where / "certs" / planted).write_bytes(b"someone else's certificate")
+        return out
+
+    monkeypatch.setattr(deploy.match, "demo_bundles", demo_and_a_second_writer)
+    code = deploy.match.main(["--backend", "sim", "--seed", "1", "--demo-policies", "--tls", "--work-dir", str(work)])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 2 and len(err) == 1 and err[0].startswith("error: "), err
+    assert str(work / "certs" / planted) in err[0] and "--work-dir" in err[0], err[0]
+    flags = {s for a in deploy.match._parser()._actions for s in a.option_strings}
+    assert set(re.findall(r"--[a-z][a-z-]*", err[0])) <= flags, err[0]
+    assert (work / "certs" / planted).read_bytes() == b"someone else's certificate"
