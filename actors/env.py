@@ -222,8 +222,15 @@ class PenaltyEnv(ParallelEnv):
         self._ball_geom = self.scene.ball_geom
         self._touch_g1 = int(m.sensor_adr[m.sensor("ball_touch_g1").id])
         self._touch_go2 = int(m.sensor_adr[m.sensor("ball_touch_go2").id])
-        self._motors = {h.name: (h.actuator_ids, h.dof_adr[6:], h.torque_limits, h.velocity_limits)
-                        for h in (self.scene.g1, self.scene.go2)}
+        # both robots' motors in one set of arrays (one pass per tick), with each robot's slice of them
+        robots = (self.scene.g1, self.scene.go2)
+        self._motor_acts = np.concatenate([h.actuator_ids for h in robots])
+        self._motor_dofs = np.concatenate([h.dof_adr[6:] for h in robots])
+        self._motor_peak = np.concatenate([h.torque_limits for h in robots])
+        self._motor_w0 = np.concatenate([h.velocity_limits for h in robots])
+        self._motor_tol = ENVELOPE_TOL * self._motor_peak
+        ends = np.cumsum([len(h.actuator_ids) for h in robots])
+        self._motor_slices = [(h.name, slice(int(e - len(h.actuator_ids)), int(e))) for h, e in zip(robots, ends, strict=True)]
         self._robot_bodies = {h.name: h.body_ids for h in (self.scene.g1, self.scene.go2)}
         self._weight = {"g1": self.scene.g1.total_mass * 9.81, "go2": self.scene.go2.total_mass * 9.81}
         self.rng = np.random.default_rng(0)
@@ -339,13 +346,14 @@ class PenaltyEnv(ParallelEnv):
         mujoco.mj_step1(m, d)
         self.shooter.act(m, d)
         self.keeper.act(m, d)
-        dt_ctrl = self._substeps * m.opt.timestep
-        for name, bodies in self._robot_bodies.items():
-            # any external wrench on a robot (no shipped skill applies one): summed as assist impulse
-            w = d.xfrc_applied[bodies]
-            if w.any():
-                st.assist_impulse[name] += float(np.linalg.norm(w[:, :3], axis=1).sum()) * dt_ctrl
-                st.assist_angular[name] += float(np.linalg.norm(w[:, 3:], axis=1).sum()) * dt_ctrl
+        if d.xfrc_applied.any():     # one test for the whole scene: no shipped skill applies a wrench
+            dt_ctrl = self._substeps * m.opt.timestep
+            for name, bodies in self._robot_bodies.items():
+                # any external wrench on a robot: summed as assist impulse
+                w = d.xfrc_applied[bodies]
+                if w.any():
+                    st.assist_impulse[name] += float(np.linalg.norm(w[:, :3], axis=1).sum()) * dt_ctrl
+                    st.assist_angular[name] += float(np.linalg.norm(w[:, 3:], axis=1).sum()) * dt_ctrl
         ball = self.scene.ball_qpos
         if self._fine_window():
             for i in range(self._substeps):
@@ -379,12 +387,14 @@ class PenaltyEnv(ParallelEnv):
         """Joint speeds against the limits, and whether any motor delivers the most its envelope allows."""
         d, st = self.data, self.state
         st.ticks += 1
-        for name, (acts, dofs, peak, w0) in self._motors.items():
-            speed = d.qvel[dofs]
-            st.max_speed_ratio[name] = max(st.max_speed_ratio[name], float(np.max(np.abs(speed) / w0)))
-            lo, hi = envelope_limits(peak, w0, speed)
-            tau = d.actuator_force[acts]
-            if np.any((tau >= hi - ENVELOPE_TOL * peak) | (tau <= lo + ENVELOPE_TOL * peak)):
+        speed = d.qvel[self._motor_dofs]
+        ratio = np.abs(speed) / self._motor_w0
+        lo, hi = envelope_limits(self._motor_peak, self._motor_w0, speed)
+        tau = d.actuator_force[self._motor_acts]
+        at_limit = (tau >= hi - self._motor_tol) | (tau <= lo + self._motor_tol)
+        for name, part in self._motor_slices:
+            st.max_speed_ratio[name] = max(st.max_speed_ratio[name], float(ratio[part].max()))
+            if at_limit[part].any():
                 st.envelope_ticks[name] += 1
 
     def _fine_window(self) -> bool:
