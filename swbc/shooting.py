@@ -133,7 +133,7 @@ class ShootingSWBC(ShooterSkill):
         self._dcm_cache: tuple | None = None      # a pure function of plan state: no need to save it
         g = self.gains
         self._kick_weights = np.array([g.w_kick, g.w_kick, g.w_kick_z, g.w_kick_rot, g.w_kick_rot, g.w_kick_rot])
-        self._geoms: tuple[np.ndarray, int] | None = None
+        self._geoms: tuple[tuple[int, ...], int] | None = None
         nj = len(handle.dof_adr) - 6
         self._posture_jac = np.zeros((nj, nj + 6))
         self._posture_jac[:, 6:] = np.eye(nj)
@@ -186,7 +186,7 @@ class ShootingSWBC(ShooterSkill):
         """Per-model lookups (not episode state, so :meth:`set_state` needs no reset)."""
         if self._rs is None or self._rs.model is not model:
             self._rs = RobotState(model, self.handle, g1.FOOT_SITES, FRAMES)
-            feet = np.array([model.geom(n).id for n in g1.FOOT_GEOMS])
+            feet = tuple(int(model.geom(n).id) for n in g1.FOOT_GEOMS)
             ground = model.geom("ground").id if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ground") >= 0 \
                 else model.geom("floor").id
             self._geoms = (feet, ground)
@@ -222,12 +222,17 @@ class ShootingSWBC(ShooterSkill):
         return self.plan.phase_times()["impact"]
 
     # ------------------------------------------------------------------ contacts
-    def _sole_contacts(self, data: mujoco.MjData) -> np.ndarray:
+    def _sole_contacts(self, data: mujoco.MjData) -> list[int]:
         """Number of sole–ground contact points per foot in the current MuJoCo contact set."""
-        feet, ground = self._geoms
-        pairs = data.contact.geom[:data.ncon]
-        on_ground = (pairs == ground).any(axis=1)
-        return np.array([int(np.count_nonzero(on_ground & (pairs == f).any(axis=1))) for f in feet])
+        (left, right), ground = self._geoms
+        counts = [0, 0]
+        for a, b in data.contact.geom[:data.ncon].tolist():     # a handful of pairs: plain ints beat arrays
+            other = b if a == ground else a if b == ground else -1
+            if other == left:
+                counts[0] += 1
+            elif other == right:
+                counts[1] += 1
+        return counts
 
     # ------------------------------------------------------------------ control tick
     def act(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:

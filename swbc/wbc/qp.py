@@ -97,6 +97,7 @@ class WholeBodyQP:
         self._grasp[:3] = self._force_map
         self._layouts: dict[int, _Layout] = {}
         self._wcache: dict[tuple[int, float], np.ndarray] = {}
+        self._fcache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
 
     # -------------------------------------------------------------- contact geometry
     def _contact_into(self, jct: np.ndarray, moment: np.ndarray, jac6: np.ndarray, rot: np.ndarray,
@@ -130,18 +131,25 @@ class WholeBodyQP:
             jac6, rot, pos = stance[name]
             self._contact_into(lay.jct_blocks[k], lay.mmap_blocks[k], jac6, rot, pos, com)
         # cost: stack every motion row, weigh, one product each
-        A_m = np.concatenate([J for J, _, _ in motion])
-        b_m = np.concatenate([t for _, t, _ in motion])
-        w_m = np.concatenate([self._weights(len(J), w) if isinstance(w, (int, float)) else w for J, _, w in motion])
-        wA = w_m[:, None] * A_m
+        rows, targets, weights = [], [], []
+        for J, target, w in motion:
+            rows.append(J)
+            targets.append(target)
+            weights.append(self._weights(len(J), w) if isinstance(w, (int, float)) else w)
+        A_m = np.concatenate(rows)
+        wA = np.concatenate(weights)[:, None] * A_m
         H[:nv, :nv] = A_m.T @ wA
         H[nv:, nv:] = 0.0
-        g[:nv] = -wA.T @ b_m
+        g[:nv] = -wA.T @ np.concatenate(targets)
         g[nv:] = 0.0
         for kind, target, w in force_tasks:
-            Af = lay.fmap if kind == "force" else lay.mmap
-            wA = np.asarray(w, dtype=float).reshape(-1, 1) * Af
-            H[nv:, nv:] += Af.T @ wA
+            if kind == "force" and isinstance(w, (int, float)):
+                wA, AtwA = self._force_terms(lay, w)      # the total-force map is constant: its terms too
+            else:
+                Af = lay.fmap if kind == "force" else lay.mmap
+                wA = np.asarray(w, dtype=float).reshape(-1, 1) * Af
+                AtwA = Af.T @ wA
+            H[nv:, nv:] += AtwA
             g[nv:] -= wA.T @ target
         H.flat[::n + 1] += self.reg
         # constraints: [floating base (6, equality); joint torques (nj); friction (4 per corner)]; the bounds
@@ -163,13 +171,23 @@ class WholeBodyQP:
         x, _, flag, info = daqp.solve(H, g, A, bu, bl, sense)
         ok = flag > 0
         if ok:
-            self._warm[feet] = np.flatnonzero(np.abs(np.asarray(info["lam"])) > 1e-9)
+            self._warm[feet] = np.flatnonzero(np.abs(info["lam"]) > 1e-9)
         x = np.asarray(x)
         vdot = x[:nv].copy()
         f = x[nv:]
         tau = M[6:] @ vdot + h[6:] - jct[6:] @ f
         forces = {name: f[per * k:per * (k + 1)].reshape(self.nc, 3).copy() for k, name in enumerate(feet)}
         return Solution(vdot, forces, tau, ok, int(info.get("iterations", 0)))
+
+    def _force_terms(self, lay: _Layout, w: float) -> tuple[np.ndarray, np.ndarray]:
+        """(w · F, Fᵀ w F) of the total-force map F of ``lay``, kept per layout and weight: F does not
+        change between ticks (only the moment map does)."""
+        key = (lay.n, w)
+        out = self._fcache.get(key)
+        if out is None:
+            wA = np.asarray(w, dtype=float).reshape(-1, 1) * lay.fmap
+            out = self._fcache[key] = (wA, lay.fmap.T @ wA)
+        return out
 
     def _weights(self, rows: int, w: float) -> np.ndarray:
         """``np.full(rows, w)``, kept: the same scalar task weights recur every tick."""
@@ -228,10 +246,22 @@ class WholeBodyQP:
 def _skew_into(out: np.ndarray, r: np.ndarray) -> None:
     """Write [skew(r_0) skew(r_1) …] (3 × 3n) for points r (n × 3) into ``out``, which maps stacked forces to
     Σ r_i × f_i; the entries off the skew pattern are left as they are (zero in every caller's buffer)."""
-    x, y, z = r[:, 0], r[:, 1], r[:, 2]
-    out[0, 1::3] = -z
-    out[0, 2::3] = y
-    out[1, 0::3] = z
-    out[1, 2::3] = -x
-    out[2, 0::3] = -y
-    out[2, 1::3] = x
+    rows, cols, src, sign = _skew_pattern(len(r))
+    out[rows, cols] = sign * r.ravel()[src]          # one scatter: −z, y / z, −x / −y, x per point
+
+
+_SKEW_PATTERNS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _skew_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, cols, source index into the flat r, sign) of the six non-zero entries of each point's skew."""
+    if n not in _SKEW_PATTERNS:
+        i = np.arange(n)
+        # (row, column offset, coordinate, sign) of skew(r) = [[0, −z, y], [z, 0, −x], [−y, x, 0]]
+        entries = ((0, 1, 2, -1.0), (0, 2, 1, 1.0), (1, 0, 2, 1.0), (1, 2, 0, -1.0), (2, 0, 1, -1.0), (2, 1, 0, 1.0))
+        rows = np.concatenate([np.full(n, e[0]) for e in entries])
+        cols = np.concatenate([3 * i + e[1] for e in entries])
+        src = np.concatenate([3 * i + e[2] for e in entries])
+        sign = np.concatenate([np.full(n, e[3]) for e in entries])
+        _SKEW_PATTERNS[n] = (rows, cols, src, sign)
+    return _SKEW_PATTERNS[n]
