@@ -184,6 +184,25 @@ def test_any_external_wrench_on_a_robot_is_summed_as_assist_impulse(hold_cfg):
     assert res.assist_impulse_go2 == 0.0
 
 
+def test_motor_metrics_are_kept_per_robot(hold_cfg):
+    """Both robots' motors are checked in one pass; each robot's speed ratio and envelope ticks come from its
+    own motors only."""
+    env = PenaltyEnv(hold_cfg)
+    env.reset(seed=0)
+    g1, go2 = env.scene.g1, env.scene.go2
+    d, st = env.data, env.state
+    d.qvel[:] = 0.0
+    d.actuator_force[:] = 0.0
+    d.qvel[go2.dof_adr[6 + 4]] = 0.5 * go2.velocity_limits[4]         # one Go2 joint at half its no-load speed
+    d.actuator_force[g1.actuator_ids[7]] = g1.torque_limits[7]          # one G1 motor at its stall torque
+    ticks = dict(st.envelope_ticks)
+    env._motor_metrics()
+    assert st.max_speed_ratio["go2"] == pytest.approx(0.5)
+    assert st.max_speed_ratio["g1"] < 0.5
+    assert st.envelope_ticks["g1"] == ticks["g1"] + 1
+    assert st.envelope_ticks["go2"] == ticks["go2"]
+
+
 # ----------------------------------------------------------------------------------------------- acting
 def test_timeout_is_terminal_with_its_reward_once(hold_cfg):
     """A timeout ends the episode as a terminal step carrying +5 for the responder, never also a truncation
