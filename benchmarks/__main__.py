@@ -30,7 +30,6 @@ A section that fails leaves its keys ``null``, names the error under ``errors`` 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -42,6 +41,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from common.cli import OneLineParser
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
@@ -268,7 +269,7 @@ def run(sizes: Sizes, only: tuple[str, ...], log=print) -> tuple[dict[str, objec
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes: fits in 5 minutes on 2 cores")
     ap.add_argument("--json", action="store_true", help="print one JSON object as the last line of stdout")
     ap.add_argument("--only", default=",".join(SECTIONS), help=f"comma-separated sections of {','.join(SECTIONS)}")

@@ -14,7 +14,6 @@ skill changes.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -25,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))       # this checko
 
 from actors.env import PenaltyEnv  # noqa: E402
 from actors.rollout import KEEPER_READY_VY, KEEPER_READY_Y  # noqa: E402
+from common.cli import OneLineParser  # noqa: E402
 from configs.loader import load  # noqa: E402
 from configs.schema import RunConfig  # noqa: E402
 
@@ -48,7 +48,7 @@ def play(env: PenaltyEnv, p: float, read: bool, episodes: int, k: int) -> dict[s
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = OneLineParser(prog="python benchmarks/deferral_landscape.py")
     ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--p", type=float, nargs="+", default=[1 / 3, 0.6, 0.8, 0.9, 0.97])
     ap.add_argument("--config", default="configs/default.yaml")

@@ -40,6 +40,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from common.cli import OneLineParser  # noqa: E402
 from deploy.match import Proc, demo_bundles, free_port  # noqa: E402
 
 #: The round trip runs on the control path's own keys (runner → robot → runner), so mutual TLS and the
@@ -261,7 +262,7 @@ def bundle_push(work: Path, n: int) -> dict[str, object]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python benchmarks/deploy_latency.py", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python benchmarks/deploy_latency.py", description=__doc__.splitlines()[0])
     ap.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--listen", help=argparse.SUPPRESS)
     ap.add_argument("--zenoh-config", help=argparse.SUPPRESS)

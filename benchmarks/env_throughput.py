@@ -11,7 +11,6 @@ and ``ratio`` = env / raw (goal ≥ 0.9, issue 13).
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 
@@ -19,6 +18,7 @@ import mujoco
 import numpy as np
 
 from actors.env import PenaltyEnv
+from common.cli import OneLineParser
 from configs.loader import load
 from configs.schema import RunConfig
 
@@ -94,7 +94,7 @@ def measure(episodes: int = 3, repeats: int = 3, skills: str = "reference") -> d
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = OneLineParser(prog="python benchmarks/env_throughput.py")
     ap.add_argument("--episodes", type=int, default=3)
     ap.add_argument("--skills", default="reference", choices=["reference", "hold"])
     ap.add_argument("--repeats", type=int, default=3)

@@ -15,7 +15,6 @@ learner actor per role, batches fetched by the learners from the object store, b
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -27,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))       # this checko
 
 from actors.rollout import CollectRequest, Mixture, PolicyRef  # noqa: E402
 from actors.workers import Stored  # noqa: E402
+from common.cli import OneLineParser  # noqa: E402
 from configs.loader import load  # noqa: E402
 from configs.schema import RunConfig  # noqa: E402
 from league.learner_host import make_learner  # noqa: E402
@@ -129,7 +129,7 @@ def measure(episodes: int, skills: str = "reference", placements_too: bool = Tru
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = OneLineParser(prog="python benchmarks/league_throughput.py")
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--skills", default="reference", choices=["reference", "hold"])
     args = ap.parse_args()

@@ -40,6 +40,7 @@ from actors.probe import (
     state_digest,
     step_decision,
 )
+from common.cli import OneLineParser
 from configs.loader import load
 from configs.schema import RunConfig
 from swbc.core import ShooterCommand
@@ -136,7 +137,7 @@ def measure(episodes: int = 4, skills: str = "hold", backend: str = "process", r
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = OneLineParser(prog="python benchmarks/probe_throughput.py")
     ap.add_argument("--episodes", type=int, default=4, help="nominal episodes to branch from")
     ap.add_argument("--skills", default="hold", choices=["hold", "reference"])
     ap.add_argument("--backend", default="process", choices=["process", "ray"])

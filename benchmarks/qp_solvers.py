@@ -12,7 +12,6 @@ that are not installed are listed as such, not timed.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -23,6 +22,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from actors.env import PenaltyEnv, run_episode  # noqa: E402
+from common.cli import OneLineParser  # noqa: E402
 from configs.schema import EnvConfig  # noqa: E402
 
 BIG = 1e6
@@ -121,7 +121,7 @@ SOLVERS = {"proxsuite": _proxsuite, "osqp": _osqp, "clarabel": _clarabel}
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="python benchmarks/qp_solvers.py", description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)

@@ -12,7 +12,6 @@ The config is ``configs/default.yaml`` with the overrides; it runs on a local Ra
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -23,6 +22,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))       # this checkout, not another install
 
 from actors.rollout import Mixture, PolicyRef  # noqa: E402
+from common.cli import OneLineParser  # noqa: E402
 from configs.loader import load  # noqa: E402
 from configs.schema import RunConfig  # noqa: E402
 from league.learner_host import make_learner  # noqa: E402
@@ -34,7 +34,7 @@ from learners.ppo import scheduled_exploration  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = OneLineParser(prog="python benchmarks/responder_best_response.py")
     ap.add_argument("--iterations", type=int, default=30)
     ap.add_argument("--opponent", choices=["nominal", "random"], default="nominal")
     ap.add_argument("overrides", nargs="*")

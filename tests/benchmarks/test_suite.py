@@ -4,7 +4,9 @@ README's table); the learner comparison runs for real on a tiny batch."""
 
 from __future__ import annotations
 
+import importlib
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -56,6 +58,20 @@ def test_unknown_section_is_refused(capsys):
         bench.main(["--only", "env,nope"])
     assert e.value.code == 2
     assert "unknown section(s) nope" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["deferral_landscape", "deploy_latency", "env_throughput", "league_throughput",
+                                  "probe_throughput", "qp_solvers", "responder_best_response"])
+def test_a_bad_argument_is_one_error_line(name, monkeypatch, usage_error):
+    """Each benchmark script refuses a bad argument in one line and exit 2, like every other CLI here."""
+    module = importlib.import_module(f"benchmarks.{name}")
+    monkeypatch.setattr(sys, "argv", [f"benchmarks/{name}.py", "--no-such-flag"])
+    line = usage_error(lambda argv: module.main(), [], f"python benchmarks/{name}.py")
+    assert "--no-such-flag" in line
+
+
+def test_the_suite_refuses_a_bad_argument_in_one_line(usage_error):
+    usage_error(bench.main, ["--no-such-flag"], "python -m benchmarks")
 
 
 def _batch(n: int, rng: np.random.Generator):
