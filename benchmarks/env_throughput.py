@@ -1,12 +1,15 @@
 """Physics throughput: raw mj_step on the compiled scene vs physics steps inside PenaltyEnv.
 
-    python benchmarks/env_throughput.py [--episodes N] [--skills reference|hold]
+    python benchmarks/env_throughput.py [--episodes N] [--repeats R] [--skills reference|hold] [--parts]
 
 Prints one JSON object. Both are measured in this process, interleaved, on the same model:
 ``raw_steps_per_s`` (a bare ``mujoco.mj_step`` loop replaying the same episode: its start state and the
 controls the S-WBCs wrote at every tick, so both do the same physical work),
 ``env_steps_per_s`` (physics steps per wall second inside ``PenaltyEnv.step`` with both S-WBCs running),
-and ``ratio`` = env / raw (goal ≥ 0.9, issue 13).
+and ``ratio`` = env / raw (goal ≥ 0.9, issue 13). ``--parts`` adds ``parts``: microseconds per control tick
+and shares of the step's wall time for the shooter's and the keeper's skills (the shooter's QP solve on its own
+too), the env's bookkeeping (motor metrics, contact and crossing checks, frames) and the rest, physics and the
+tick loop, all from the same fresh episodes.
 """
 
 from __future__ import annotations
@@ -70,6 +73,49 @@ def env_rate(env: PenaltyEnv, seed: int) -> tuple[float, int]:
     return env.state.sim_steps / wall, env.state.sim_steps
 
 
+#: What ``--parts`` times inside a step: the skills (the shooter's QP solve on its own too) and the env's own
+#: bookkeeping; the rest of the step is physics (mj_step1/mj_step2/mj_step) and the tick loop.
+BOOKKEEPING = ("_motor_metrics", "_fine_window", "_contact_events", "_check_crossing", "_check_falls",
+               "_append_frames", "_observations", "_record")
+
+
+def parts(env: PenaltyEnv, seeds: list[int]) -> dict[str, object]:
+    """Microseconds per control tick of each part of ``PenaltyEnv.step`` over episodes with ``seeds``, and each
+    part's share of the step's wall time (all from the same episodes: ratios side by side)."""
+    spent: dict[str, float] = {}
+
+    def timed(obj, name: str, label: str) -> None:
+        inner = getattr(obj, name)
+
+        def wrapper(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.perf_counter() - t
+        setattr(obj, name, wrapper)                      # on the instance: the class stays as it is
+
+    timed(env.shooter, "act", "shooter")
+    timed(env.keeper, "act", "keeper")
+    if hasattr(env.shooter, "qp"):
+        timed(env.shooter.qp, "solve", "shooter_qp_solve")
+    for name in BOOKKEEPING:
+        timed(env, name, "env_bookkeeping")
+    wall, ticks = 0.0, 0
+    for seed in seeds:
+        env.reset(seed=seed)
+        t0 = time.perf_counter()
+        while env.agents:
+            env.step({"initiator": seed % env.cfg.pitch.num_regions, "responder": 0})
+        wall += time.perf_counter() - t0
+        ticks += env.state.ticks
+    for label in ("shooter", "keeper", "shooter_qp_solve", "env_bookkeeping"):
+        spent.setdefault(label, 0.0)
+    spent["physics_and_loop"] = wall - spent["shooter"] - spent["keeper"] - spent["env_bookkeeping"]
+    return {"us_per_tick": {k: round(v / ticks * 1e6, 1) for k, v in spent.items()},
+            "share": {k: round(v / wall, 3) for k, v in spent.items()}, "ticks": ticks}
+
+
 def measure(episodes: int = 3, repeats: int = 3, skills: str = "reference") -> dict[str, object]:
     """Everything this script reports, as a dict (``python -m benchmarks`` calls this)."""
     cfg = load(RunConfig, overrides=[f"env.skills.shooter={skills}", f"env.skills.keeper={skills}"])
@@ -98,8 +144,17 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=3)
     ap.add_argument("--skills", default="reference", choices=["reference", "hold"])
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--parts", action="store_true",
+                    help="also time the parts of a step (skills, the shooter's QP, bookkeeping, physics) on fresh "
+                         "episodes: microseconds per control tick and shares of the step")
     args = ap.parse_args()
-    print(json.dumps(measure(args.episodes, args.repeats, args.skills)))
+    if args.episodes < 1 or args.repeats < 1:
+        ap.error("--episodes and --repeats must be >= 1")
+    out = measure(args.episodes, args.repeats, args.skills)
+    if args.parts:
+        cfg = load(RunConfig, overrides=[f"env.skills.shooter={args.skills}", f"env.skills.keeper={args.skills}"])
+        out["parts"] = parts(PenaltyEnv(cfg.env), [1000 + e for e in range(args.episodes * args.repeats)])
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

@@ -70,6 +70,27 @@ def test_a_bad_argument_is_one_error_line(name, monkeypatch, usage_error):
     assert "--no-such-flag" in line
 
 
+def test_env_parts_split_the_step_and_leave_the_class_alone():
+    """``env_throughput --parts``: the skills, the shooter's QP and the bookkeeping are timed on the env's own
+    objects; with physics and the loop they make up the step."""
+    from actors.env import PenaltyEnv
+    from benchmarks.env_throughput import BOOKKEEPING, parts
+    from configs.loader import load
+    from configs.schema import RunConfig
+
+    cfg = load(RunConfig, overrides=["env.skills.keeper=hold", "env.timing.max_episode_s=1.0"])
+    env = PenaltyEnv(cfg.env)
+    out = parts(env, [0])
+    share = out["share"]
+    assert out["ticks"] == round(1.0 * cfg.env.timing.control_hz)
+    assert all(share[k] > 0 for k in ("shooter", "shooter_qp_solve", "keeper", "env_bookkeeping", "physics_and_loop"))
+    assert share["shooter_qp_solve"] < share["shooter"]
+    assert sum(share[k] for k in ("shooter", "keeper", "env_bookkeeping", "physics_and_loop")) == pytest.approx(1.0, abs=0.01)
+    for cls in (type(env.shooter), type(env.keeper), PenaltyEnv):        # the wrappers sit on the instances only
+        assert all(getattr(cls, n).__qualname__.startswith(cls.__name__) for n in ("act", *BOOKKEEPING)
+                   if hasattr(cls, n))
+
+
 def test_the_suite_refuses_a_bad_argument_in_one_line(usage_error):
     usage_error(bench.main, ["--no-such-flag"], "python -m benchmarks")
 
