@@ -117,13 +117,18 @@ def test_load_errors(tmp_path):
     assert issubclass(EstimatorLoadError, ValueError)
 
 
-def test_main_trains_from_npz(tmp_path, capsys):
-    x, y, g = synthetic(num_episodes=30, k=2)
+def _cli_inputs(tmp_path, episodes: int, config_text: str):
+    """(data.npz of synthetic histories, run.yaml with ``config_text``, an --out path) in ``tmp_path``."""
+    x, y, g = synthetic(num_episodes=episodes, k=2)
     data = tmp_path / "data.npz"
     np.savez(data, histories=x, labels=y, groups=g)
     config = tmp_path / "run.yaml"
-    config.write_text("seed: 1\nlearner:\n  estimator_epochs: 10\n  estimator_lr: 0.01\n")
-    out = tmp_path / "est"
+    config.write_text(config_text)
+    return data, config, tmp_path / "est"
+
+
+def test_main_trains_from_npz(tmp_path, capsys):
+    data, config, out = _cli_inputs(tmp_path, 30, "seed: 1\nlearner:\n  estimator_epochs: 10\n  estimator_lr: 0.01\n")
     assert main(["--config", str(config), "--out", str(out), "--data", str(data),
                  "learner.estimator_hidden=[8]"]) == 0
     summary = json.loads(capsys.readouterr().out)
@@ -142,12 +147,7 @@ def test_main_trains_from_npz(tmp_path, capsys):
 def test_main_refuses_an_out_that_holds_an_estimator_before_collecting(tmp_path, capsys):
     """A second training into the same --out (the directory a run's env.estimator names) is one line naming
     the file, exit 2, before the data collection starts; the trained estimator stays byte for byte."""
-    x, y, g = synthetic(num_episodes=10, k=2)
-    data = tmp_path / "data.npz"
-    np.savez(data, histories=x, labels=y, groups=g)
-    config = tmp_path / "run.yaml"
-    config.write_text("learner:\n  estimator_epochs: 2\n")
-    out = tmp_path / "est"
+    data, config, out = _cli_inputs(tmp_path, 10, "learner:\n  estimator_epochs: 2\n")
     assert main(["--config", str(config), "--out", str(out), "--data", str(data)]) == 0
     capsys.readouterr()
     before = {p.name: p.read_bytes() for p in out.iterdir()}
