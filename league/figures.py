@@ -356,6 +356,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="legend label of a compared run, once per RUN_DIR in order (default: the directory's "
                              "name); NAME-sN groups runs by config NAME and seed N, as directory names do")
     args = parser.parse_args(argv)
+    if args.out and Path(args.out).suffix.lower() != ".png":     # e.g. RUN/metrics.jsonl: never written over
+        parser.error(f"--out {args.out} must name a .png file (the figure is written as PNG)")
     run_dirs = [Path(d) for d in args.run_dir]
     for d in run_dirs:
         if not (d / "metrics.jsonl").is_file():

@@ -3,6 +3,7 @@
 import json
 import math
 import struct
+from pathlib import Path
 
 import numpy as np
 
@@ -99,6 +100,15 @@ def test_compare_styles_colour_by_seed_and_style_by_config():
     assert look["sc50-s0"][0] == look["sc50rf-s0"][0] != look["sc50-s1"][0]      # one colour per seed
     assert look["sc50-s0"][1] == look["sc50-s1"][1] != look["sc50rf-s0"][1]      # one style per config
     assert look["league-d2"][0] == "C3" and look["run-s1x"][0] == "C4"          # no seed suffix: its position
+
+
+def test_cli_refuses_an_out_that_is_not_a_png(tmp_path, usage_error):
+    """``--out RUN/metrics.jsonl`` (a slip for the run's own file) is refused: the PNG would replace it."""
+    run = write_runs(tmp_path, ["cfg-s0"])[0]
+    metrics = Path(run) / "metrics.jsonl"
+    before = metrics.read_bytes()
+    line = usage_error(main, [run, "--out", str(metrics)], "python -m league.figures")
+    assert str(metrics) in line and metrics.read_bytes() == before
 
 
 def test_cli_compares_runs(tmp_path, capsys):
