@@ -231,7 +231,7 @@ class PenaltyEnv(ParallelEnv):
         self._motor_tol = ENVELOPE_TOL * self._motor_peak
         ends = np.cumsum([len(h.actuator_ids) for h in robots])
         self._motor_slices = [(h.name, slice(int(e - len(h.actuator_ids)), int(e))) for h, e in zip(robots, ends, strict=True)]
-        self._robot_bodies = {h.name: h.body_ids for h in (self.scene.g1, self.scene.go2)}
+        self._robot_bodies = {h.name: h.body_ids for h in robots}
         self._weight = {"g1": self.scene.g1.total_mass * 9.81, "go2": self.scene.go2.total_mass * 9.81}
         self.rng = np.random.default_rng(0)
         self.state = EpisodeState()
