@@ -116,9 +116,14 @@ def parts(env: PenaltyEnv, seeds: list[int]) -> dict[str, object]:
             "share": {k: round(v / wall, 3) for k, v in spent.items()}, "ticks": ticks}
 
 
+def skills_config(skills: str) -> RunConfig:
+    """The default config with both robots on the ``skills`` controllers."""
+    return load(RunConfig, overrides=[f"env.skills.shooter={skills}", f"env.skills.keeper={skills}"])
+
+
 def measure(episodes: int = 3, repeats: int = 3, skills: str = "reference") -> dict[str, object]:
     """Everything this script reports, as a dict (``python -m benchmarks`` calls this)."""
-    cfg = load(RunConfig, overrides=[f"env.skills.shooter={skills}", f"env.skills.keeper={skills}"])
+    cfg = skills_config(skills)
     env = PenaltyEnv(cfg.env)
     raws, envs, total = [], [], 0
     for r in range(repeats):
@@ -152,8 +157,8 @@ def main() -> None:
         ap.error("--episodes and --repeats must be >= 1")
     out = measure(args.episodes, args.repeats, args.skills)
     if args.parts:
-        cfg = load(RunConfig, overrides=[f"env.skills.shooter={args.skills}", f"env.skills.keeper={args.skills}"])
-        out["parts"] = parts(PenaltyEnv(cfg.env), [1000 + e for e in range(args.episodes * args.repeats)])
+        env = PenaltyEnv(skills_config(args.skills).env)
+        out["parts"] = parts(env, [1000 + e for e in range(args.episodes * args.repeats)])
     print(json.dumps(out))
 
 
